@@ -6,7 +6,14 @@ import sys
 
 import typer
 
-from mission import plan_commands, replay_command, run_command, sim_commands, vehicle_commands
+from mission import (
+    plan_commands,
+    planner_commands,
+    replay_command,
+    run_command,
+    sim_commands,
+    vehicle_commands,
+)
 
 app = typer.Typer(
     name="trackpilot",
@@ -18,6 +25,8 @@ app = typer.Typer(
 app.command("run")(run_command.run)
 app.command("replay")(replay_command.replay)
 app.command("validate")(plan_commands.validate)
+plan_commands.app.command("optimise")(planner_commands.optimise)
+plan_commands.app.command("route")(planner_commands.route)
 app.add_typer(plan_commands.app, name="plan")
 app.add_typer(sim_commands.app, name="sim")
 app.add_typer(vehicle_commands.app, name="vehicle")

@@ -19,7 +19,7 @@ from mission.plan.geometry import ItemGeometry, NominalPose, footprint, trace_ro
 from mission.plan.model import LineItem, Plan, StationItem, TurnItem, describe_item
 from vehicle.params import ControllerParams
 
-__all__ = ["CheckResult", "EstimateParams", "Summary", "Thing", "check_plan"]
+__all__ = ["CheckResult", "EstimateParams", "Summary", "Thing", "check_plan", "site_geometry"]
 
 AT_TOLERANCE_M = 0.001  # plan-format.md: the route must reach a station's `at` within 1 mm
 MAX_FINDINGS_PER_ITEM = 10
@@ -120,7 +120,8 @@ def _polygon_findings(
     return polygon, []
 
 
-def _site(plan: Plan) -> tuple[shapely.Polygon | None, list[Thing], list[Finding]]:
+def site_geometry(plan: Plan) -> tuple[shapely.Polygon | None, list[Thing], list[Finding]]:
+    """The free floor and everything the footprint must keep clear of, with findings."""
     site = plan.site
     findings: list[Finding] = []
     boundary, errs = _polygon_findings(site.boundary, site.boundary_mark, "the site boundary")
@@ -163,6 +164,8 @@ def _site(plan: Plan) -> tuple[shapely.Polygon | None, list[Thing], list[Finding
 
 def _overlap_text(hull: shapely.Geometry, thing: shapely.Geometry) -> str:
     overlap = shapely.intersection(hull, thing)
+    if overlap.is_empty or overlap.area <= 0.0:
+        return "touches it"
     x0, y0, x1, y1 = overlap.bounds
     return f"overlaps it by {min(x1 - x0, y1 - y0):.2f} m ({overlap.area:.2f} m²)"
 
@@ -174,8 +177,17 @@ def check_plan(
     params = params or ControllerParams()
     estimate = estimate or EstimateParams()
     findings: list[Finding] = []
-    boundary, things, site_findings = _site(plan)
+    boundary, things, site_findings = site_geometry(plan)
     findings += site_findings
+    if not plan.route and plan.targets_mark is not None:
+        findings.append(
+            Finding.at(
+                plan.targets_mark,
+                "error",
+                f"the plan gives {len(plan.targets)} stations by coordinates but no route: "
+                "make one with `trackpilot plan route FILE -o PLAN.yaml`",
+            )
+        )
     items = trace_route(plan, params.geometry)
     clearance = plan.vehicle.clearance_m
     start = NominalPose(plan.start.x_m, plan.start.y_m, plan.start.heading_rad)

@@ -270,7 +270,10 @@ def _unknown_key(key: str, what: str, known: tuple[str, ...]) -> str:
 
 def _read_plan(r: _Reader, root: Node) -> Plan:
     top = r.mapping(
-        root, "the plan", ("plan", "name", "site", "start", "route"), ("vehicle", "tolerance")
+        root,
+        "the plan",
+        ("plan", "name", "site", "start"),
+        ("route", "stations", "vehicle", "tolerance"),
     )
     parts: dict[str, object] = {}
 
@@ -295,8 +298,22 @@ def _read_plan(r: _Reader, root: Node) -> Plan:
         )
     if "start" in top:
         attempt("start", lambda: _read_start(r, top["start"][1]))
-    if "route" in top:
+    if "route" in top and "stations" in top:
+        r.error(
+            top["stations"][0],
+            "the plan has both a route and stations: give a route (to run it) or stations "
+            "by coordinates (for `trackpilot plan route` to route), not both",
+        )
+    elif "route" in top:
         attempt("route", lambda: _read_route(r, top["route"][1]))
+    elif "stations" in top:
+        attempt("targets", lambda: _read_targets(r, top["stations"][1]))
+    elif isinstance(root, NodeMap):
+        r.error(
+            root.mark,
+            "the plan is missing the required key 'route' (or 'stations' with coordinates, "
+            "for `trackpilot plan route` to route)",
+        )
     if r.findings:
         raise _Invalid()
     return Plan(
@@ -304,9 +321,11 @@ def _read_plan(r: _Reader, root: Node) -> Plan:
         name=parts["name"],  # type: ignore[arg-type]
         site=parts["site"],  # type: ignore[arg-type]
         start=parts["start"],  # type: ignore[arg-type]
-        route=parts["route"],  # type: ignore[arg-type]
+        route=parts.get("route", ()),  # type: ignore[arg-type]
         vehicle=parts.get("vehicle", VehicleSpec()),  # type: ignore[arg-type]
         tolerance_m=parts.get("tolerance", 0.05),  # type: ignore[arg-type]
+        targets=parts.get("targets", ()),  # type: ignore[arg-type]
+        targets_mark=top["stations"][0] if "stations" in top else None,
     )
 
 
@@ -528,8 +547,42 @@ def _read_turn(r: _Reader, node: Node, key_mark: Mark, i: int, what: str) -> Tur
     return TurnItem(direction, radius, key_mark, i)
 
 
-def _read_station(r: _Reader, node: Node, key_mark: Mark, i: int, what: str) -> StationItem:
-    found = r.mapping(node, f"{what}: station", ("id",), ("at", "heading", "work", "duration"))
+def _read_targets(r: _Reader, node: Node) -> tuple[StationItem, ...]:
+    """``stations:``: stations by coordinates, in the order the mission visits them."""
+    items = r.sequence(node, "stations", min_items=1, noun="station")
+    targets: list[StationItem] = []
+    bad = False
+    for i, item in enumerate(items):
+        try:
+            targets.append(
+                _read_station(r, item, item.mark, i, f"stations item {i + 1}", need_at=True)
+            )
+        except _Invalid:
+            bad = True
+    seen: dict[str, StationItem] = {}
+    for target in targets:
+        if target.id in seen:
+            bad = True
+            r.error(
+                target.mark,
+                f"station id '{target.id}' is used twice (first at line "
+                f"{seen[target.id].mark.line}): give each station its own id",
+            )
+        seen.setdefault(target.id, target)
+    if bad:
+        raise _Invalid()
+    return tuple(targets)
+
+
+def _read_station(
+    r: _Reader, node: Node, key_mark: Mark, i: int, what: str, *, need_at: bool = False
+) -> StationItem:
+    found = r.mapping(
+        node,
+        what if need_at else f"{what}: station",
+        ("id", "at") if need_at else ("id",),
+        ("heading", "work", "duration") if need_at else ("at", "heading", "work", "duration"),
+    )
     bad = False
     values: dict[str, object] = {}
     readers: dict[str, Callable[[Node], object]] = {
@@ -547,7 +600,7 @@ def _read_station(r: _Reader, node: Node, key_mark: Mark, i: int, what: str) -> 
                 values[key] = read(found[key][1])
             except _Invalid:
                 bad = True
-    if bad or "id" not in values:
+    if bad or "id" not in values or (need_at and "at" not in values):
         raise _Invalid()
     return StationItem(
         id=values["id"],  # type: ignore[arg-type]

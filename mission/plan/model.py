@@ -128,6 +128,10 @@ class Plan:
     route: tuple[RouteItem, ...]
     vehicle: VehicleSpec = field(default_factory=VehicleSpec)
     tolerance_m: float = 0.05
+    # A plan for the router gives its stations by coordinates in place of a route
+    # (``stations:``); ``route`` is then empty until ``trackpilot plan route`` makes one.
+    targets: tuple[StationItem, ...] = ()
+    targets_mark: Mark | None = None
 
     @property
     def stations(self) -> tuple[StationItem, ...]:

@@ -297,7 +297,12 @@ def test_run_log_survives_random_kills(tmp_path):
             stderr=subprocess.DEVNULL,
             env=dict(os.environ),
         )
-        time.sleep(rng.uniform(1.2, 2.5))
+        # Kill it at a random moment once the mission has begun (start-up time varies).
+        log = out / "run.jsonl"
+        deadline = time.monotonic() + 60
+        while not log.exists() and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+        time.sleep(rng.uniform(0.2, 1.5))
         proc.send_signal(signal.SIGKILL)
         proc.wait()
         log = out / "run.jsonl"

@@ -1,0 +1,225 @@
+"""``trackpilot plan optimise`` and ``trackpilot plan route``: the potential-field planner."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+from rich.console import Console
+
+from mission.plan import PlanFileError, load_plan
+from mission.plan.source import read_text
+from mission.planner.field import PlannerParams
+
+if TYPE_CHECKING:
+    from mission.planner.planner import Outcome
+
+_err = Console(stderr=True, soft_wrap=True)
+_out = Console(soft_wrap=True)
+
+_DEFAULTS = PlannerParams()
+
+Output = Annotated[
+    Path, typer.Option("--output", "-o", help="Write the new plan here.", show_default=False)
+]
+AsJson = Annotated[bool, typer.Option("--json", help="Print the report as JSON.")]
+TurnWeight = Annotated[
+    float | None,
+    typer.Option(
+        "--turn-weight",
+        min=0.0,
+        help=f"Cost of a turn in metres of line [default: {_DEFAULTS.turn_weight_m:g}, "
+        "from the paper's ±30 mm per turn against ±10 mm per 1.5 m line].",
+        show_default=False,
+    ),
+]
+ReversalWeight = Annotated[
+    float | None,
+    typer.Option(
+        "--reversal-weight",
+        min=0.0,
+        help=f"Cost of a change of direction in metres of line "
+        f"[default: {_DEFAULTS.reversal_weight_m:g}: slack triples a line's error].",
+        show_default=False,
+    ),
+]
+ClearanceWeight = Annotated[
+    float | None,
+    typer.Option(
+        "--clearance-weight",
+        min=0.0,
+        help=f"Cost per metre of route per metre² of clearance short of "
+        f"{_DEFAULTS.clearance_target_m:g} m above the plan's "
+        f"[default: {_DEFAULTS.clearance_weight:g}].",
+        show_default=False,
+    ),
+]
+Resolution = Annotated[
+    float | None,
+    typer.Option(
+        "--resolution",
+        min=0.02,
+        max=1.0,
+        help=f"Grid cell of the planner's fields in metres [default: "
+        f"{_DEFAULTS.resolution_m:g}]; finer finds narrower passages, slower.",
+        show_default=False,
+    ),
+]
+
+
+def _load(path: Path):  # type: ignore[no-untyped-def]
+    try:
+        loaded = load_plan(path)
+        source = read_text(path)
+    except PlanFileError as exc:
+        _err.print(f"error: {exc}", markup=False, highlight=False)
+        raise typer.Exit(2) from None
+    if loaded.plan is None:
+        for f in loaded.findings:
+            _err.print(f.format(str(path)), markup=False, highlight=False)
+        _err.print(
+            f"error: {path} does not load; fix the errors above (trackpilot validate)",
+            markup=False,
+            highlight=False,
+        )
+        raise typer.Exit(1)
+    return loaded.plan, source
+
+
+def _write(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        _err.print(f"error: cannot write {path}: {exc.strerror or exc}", markup=False)
+        raise typer.Exit(2) from None
+
+
+def _fmt(value: object, unit: str = "") -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.2f}{unit}"
+    return f"{value}{unit}"
+
+
+def _print(outcome: Outcome, out: Path, source: Path, seconds: float, as_json: bool) -> None:
+    report = outcome.report()
+    report["output"] = str(out)
+    report["seconds"] = round(seconds, 3)
+    if as_json:
+        typer.echo(json.dumps(report))
+        return
+    for lp in outcome.legs:
+        _out.print(
+            f"  to {lp.target.name}: {lp.action}, {lp.leg.turn_count} turns, "
+            f"{lp.leg.length_m():.1f} m",
+            markup=False,
+            highlight=False,
+        )
+    b, a = outcome.before, outcome.after
+    if "min_clearance_m" in b:
+        _out.print(
+            f"before: {_fmt(b['errors'])} errors, least clearance "
+            f"{_fmt(b['min_clearance_m'], ' m')}, {_fmt(b['length_m'], ' m')}, "
+            f"{b['turns']} turns, {b['reversals']} reversals",
+            markup=False,
+            highlight=False,
+        )
+    _out.print(
+        f"after:  valid, least clearance {_fmt(a['min_clearance_m'], ' m')}, "
+        f"{_fmt(a['length_m'], ' m')}, {a['turns']} turns, {a['reversals']} reversals",
+        markup=False,
+        highlight=False,
+    )
+    _out.print(
+        f"wrote {out} (from {source}, in {seconds:.2f} s); check it with "
+        f"`trackpilot validate {out}`",
+        markup=False,
+        highlight=False,
+    )
+
+
+def optimise(
+    plan: Annotated[Path, typer.Argument(help="The site plan (YAML).", show_default=False)],
+    output: Output,
+    fewer_turns: Annotated[
+        bool, typer.Option("--fewer-turns", help="Also merge needless turns between stations.")
+    ] = False,
+    turn_weight: TurnWeight = None,
+    reversal_weight: ReversalWeight = None,
+    clearance_weight: ClearanceWeight = None,
+    resolution: Resolution = None,
+    as_json: AsJson = False,
+) -> None:
+    """Remove collisions and raise clearance; start, stations and their order are kept."""
+    from mission.planner.planner import PlanningError, optimise_plan, with_params
+
+    p, source = _load(plan)
+    params = with_params(
+        _DEFAULTS,
+        turn_weight_m=turn_weight,
+        reversal_weight_m=reversal_weight,
+        clearance_weight=clearance_weight,
+        resolution_m=resolution,
+    )
+    began = time.perf_counter()
+    try:
+        outcome = optimise_plan(p, source, fewer_turns=fewer_turns, params=params)
+    except PlanningError as exc:
+        _err.print(f"{plan}: error: {exc}", markup=False, highlight=False)
+        raise typer.Exit(1) from None
+    _write(output, outcome.text)
+    _print(outcome, output, plan, time.perf_counter() - began, as_json)
+
+
+def route(
+    site: Annotated[
+        Path,
+        typer.Argument(help="A plan that gives `stations:` by coordinates.", show_default=False),
+    ],
+    output: Output,
+    order: Annotated[
+        str,
+        typer.Option(
+            "--order",
+            help="'given': visit the stations in the file's order; 'best': in the order "
+            "that makes the mission shortest and with fewest turns.",
+        ),
+    ] = "given",
+    turn_weight: TurnWeight = None,
+    reversal_weight: ReversalWeight = None,
+    clearance_weight: ClearanceWeight = None,
+    resolution: Resolution = None,
+    as_json: AsJson = False,
+) -> None:
+    """Route lines and 90° turns through stations given by coordinates."""
+    from mission.planner.planner import PlanningError, route_plan, with_params
+
+    if order not in ("given", "best"):
+        _err.print(f"error: --order must be 'given' or 'best', not {order!r}", markup=False)
+        raise typer.Exit(2)
+    p, source = _load(site)
+    params = with_params(
+        _DEFAULTS,
+        turn_weight_m=turn_weight,
+        reversal_weight_m=reversal_weight,
+        clearance_weight=clearance_weight,
+        resolution_m=resolution,
+    )
+    began = time.perf_counter()
+    try:
+        outcome = route_plan(p, source, order=order, params=params)
+    except PlanningError as exc:
+        _err.print(f"{site}: error: {exc}", markup=False, highlight=False)
+        raise typer.Exit(1) from None
+    _write(output, outcome.text)
+    if not as_json:
+        _out.print(f"order: {' -> '.join(outcome.order)}", markup=False, highlight=False)
+    _print(outcome, output, site, time.perf_counter() - began, as_json)
