@@ -159,11 +159,14 @@ def render_svg(plan: Plan, result: CheckResult, *, title: str | None = None) -> 
     )
     c.text(sx, sy + 22, "start", size=12, anchor="middle", fill="#1b5e27", weight="bold")
     placed: list[tuple[float, float]] = []
-    for g in result.items:
-        item = g.item
+    # A stations-only plan (for `plan route`) has its stations at their coordinates.
+    marks = [(g.item, g.after.x_m, g.after.y_m) for g in result.items] + [
+        (s, s.at[0], s.at[1]) for s in plan.targets if s.at is not None
+    ]
+    for item, x_m, y_m in marks:
         if not isinstance(item, StationItem):
             continue
-        px, py = c.xy(g.after.x_m, g.after.y_m)
+        px, py = c.xy(x_m, y_m)
         error = result.predicted_error_m.get(item.id, 0.0)
         colour = "#2e8b3e" if error <= plan.tolerance_m else "#d98c00"
         c.add(

@@ -8,7 +8,8 @@ each shape the obstacles are grown by it (a Minkowski sum, on the grid: a
 maximum filter for the rectangles, an FFT correlation for the turns), and a
 Euclidean distance transform of what is left gives, at every grid point, how far
 that shape can be moved before it touches anything: its clearance there.
-Everything is numpy/scipy over whole arrays; nothing loops over cells in Python.
+Everything is numpy (and scipy.ndimage) over whole arrays; nothing loops over cells in
+Python.
 """
 
 from __future__ import annotations
@@ -178,8 +179,6 @@ class SiteField:
         return shape.clearance_m
 
     def _turn_hits(self, heading: int, direction: int, radius_m: float) -> np.ndarray:
-        from scipy import signal
-
         r = self.params.resolution_m
         swept = turn_sweep(
             NominalPose(0.0, 0.0, heading * math.pi / 2),
@@ -191,10 +190,21 @@ class SiteField:
         offsets = r * np.arange(-reach, reach + 1)
         kx, ky = np.meshgrid(offsets, offsets)
         kernel = shapely.contains_xy(shapely.buffer(swept, r / 2), kx, ky).astype(np.float32)
-        # hit[p] = any occupied p + k for k in the kernel: a correlation, so convolve
-        # with the flipped kernel (odd-sized and centred, so "same" lines up).
-        conv = signal.fftconvolve(self.occupied.astype(np.float32), kernel[::-1, ::-1], mode="same")
-        return np.asarray(conv > 0.5)
+        # hit[p] = any occupied p + k for k in the kernel: a correlation, done as an FFT
+        # convolution with the flipped kernel (odd-sized and centred on the turn's start).
+        return np.asarray(_correlate(self.occupied, kernel) > 0.5)
+
+
+def _correlate(image: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    """``out[p] = Σ_k image[p + k]·kernel[c + k]`` for an odd kernel centred at c, by FFT."""
+    ky, kx = kernel.shape
+    shape = (image.shape[0] + ky - 1, image.shape[1] + kx - 1)
+    spectrum = np.fft.rfft2(image.astype(np.float32), shape) * np.fft.rfft2(
+        kernel[::-1, ::-1].astype(np.float32), shape
+    )
+    full = np.fft.irfft2(spectrum, shape)
+    cy, cx = ky // 2, kx // 2
+    return np.asarray(full[cy : cy + image.shape[0], cx : cx + image.shape[1]])
 
 
 def turn_sweep(

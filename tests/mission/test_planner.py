@@ -325,3 +325,21 @@ def test_station_names_that_need_quotes_survive():
     new_plan, _ = _valid(outcome.text)
     assert [s.id for s in new_plan.stations] == ["yes", "12"]
     assert new_plan.stations[0].work == "drill: 4 holes"
+
+
+def test_fft_correlation_matches_a_direct_sum():
+    from mission.planner.field import _correlate
+
+    rng = np.random.default_rng(5)
+    image = rng.uniform(size=(23, 31)) > 0.8
+    kernel = (rng.uniform(size=(7, 5)) > 0.5).astype(float)
+    out = _correlate(image, kernel)
+    direct = np.zeros(image.shape)
+    for i in range(image.shape[0]):
+        for j in range(image.shape[1]):
+            for a in range(7):
+                for b in range(5):
+                    y, x = i + a - 3, j + b - 2
+                    if 0 <= y < image.shape[0] and 0 <= x < image.shape[1]:
+                        direct[i, j] += image[y, x] * kernel[a, b]
+    assert np.allclose(out, direct, atol=1e-4)
