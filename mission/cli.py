@@ -9,6 +9,7 @@ import typer
 from mission import (
     plan_commands,
     planner_commands,
+    predict_command,
     replay_command,
     run_command,
     sim_commands,
@@ -25,6 +26,7 @@ app = typer.Typer(
 app.command("run")(run_command.run)
 app.command("replay")(replay_command.replay)
 app.command("validate")(plan_commands.validate)
+app.command("predict")(predict_command.predict)
 plan_commands.app.command("optimise")(planner_commands.optimise)
 plan_commands.app.command("route")(planner_commands.route)
 app.add_typer(plan_commands.app, name="plan")

@@ -10,7 +10,6 @@ import time
 from pathlib import Path
 from typing import Annotated, Any
 
-import numpy as np
 import typer
 from rich import box
 from rich.console import Console
@@ -24,10 +23,9 @@ from mission.plan_commands import load_and_check
 from mission.robot import SimulatedRobot
 from mission.runfiles import RunDir, plan_hash
 from vehicle import Controller, Pose, SetPose
-from vehicle.sim.experiments import child_seed
+from vehicle.sim.experiments import seeded_unit
 from vehicle.sim.loop import TruePose
 from vehicle.sim.model import PhysicalVehicle
-from vehicle.sim.profile import paper_profile
 
 _err = Console(stderr=True, soft_wrap=True)
 _out = Console(soft_wrap=True)
@@ -42,9 +40,7 @@ def simulated_link(
     seed: int, start: TruePose, *, resumes: int = 0, realtime: bool = False
 ) -> InProcessLink:
     """The in-process simulated vehicle of ``seed`` at ``start``."""
-    root = np.random.SeedSequence(seed)
-    unit = paper_profile().sample_unit(np.random.default_rng(child_seed(root, 0)))
-    rng = np.random.default_rng(child_seed(root, 1 + resumes))
+    unit, rng = seeded_unit(seed, resumes=resumes)
     vehicle = PhysicalVehicle(unit, rng, pose=start)
     link = InProcessLink(Controller(), vehicle)
     if realtime:

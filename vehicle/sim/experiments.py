@@ -125,6 +125,20 @@ def child_seed(parent: np.random.SeedSequence, index: int) -> np.random.SeedSequ
     return np.random.SeedSequence(parent.entropy, spawn_key=(*parent.spawn_key, index))
 
 
+def seeded_unit(
+    seed: int, profile: VehicleProfile | None = None, resumes: int = 0
+) -> tuple[VehicleProfile, np.random.Generator]:
+    """The unit and the noise generator of the simulated vehicle of run ``seed``.
+
+    ``trackpilot run --seed N`` simulates this unit, and ``trackpilot predict`` draws
+    its units the same way, so that a prediction and runs over the same seeds are of
+    the same vehicles.
+    """
+    root = np.random.SeedSequence(seed)
+    unit = (profile or paper_profile()).sample_unit(np.random.default_rng(child_seed(root, 0)))
+    return unit, np.random.default_rng(child_seed(root, 1 + resumes))
+
+
 def _relative(pose: TruePose, origin: TruePose) -> TruePose:
     """``pose`` in the frame of ``origin``."""
     c, s = math.cos(origin.heading_rad), math.sin(origin.heading_rad)

@@ -62,7 +62,7 @@ class InjectedFault:
     magnitude: float = 0.0
 
 
-_BLOCK = 4096  # random numbers are drawn in blocks: one numpy call per 4096 samples
+NORMALS_BLOCK = _BLOCK = 4096  # random numbers come in blocks: one numpy call per 4096
 
 
 class _Draws:

@@ -1,0 +1,167 @@
+"""Predicting each station's accuracy before the job: Monte Carlo missions on simulated units.
+
+The plan is compiled to its movement commands as for a run, and carried out by N
+simulated vehicles at once (``vehicle.sim.batch``), each a unit drawn from the
+vehicle profile's tolerances (wheel diameters, valve gains and dead bands, skid,
+gyro scale, bias and drift, slack), with the controller core's own laws. For
+each station the N true positions against the plan's give the 95 % error ellipse
+(about the mean error, χ²₂ = 5.991) and the share of units within the tolerance.
+The units are those of ``trackpilot run --seed k`` for the same seeds, so that a
+prediction can be held against the runs of the same vehicles.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from mission.plan.check import CheckResult
+from mission.plan.compile import compile_plan
+from mission.plan.model import Plan
+from vehicle.params import ControllerParams
+from vehicle.sim.batch import (
+    BatchLine,
+    BatchOp,
+    BatchRest,
+    BatchTurn,
+    simulate_batch,
+    units_from_seeds,
+)
+from vehicle.sim.profile import VehicleProfile, paper_profile
+
+__all__ = ["Prediction", "StationPrediction", "mission_ops", "predict_plan"]
+
+CHI2_2DOF_95 = 5.991  # the 95 % quantile of χ² with two degrees of freedom
+
+
+@dataclass(frozen=True)
+class StationPrediction:
+    id: str
+    p95_error_m: float
+    mean_error_m: tuple[float, float]
+    a_m: float
+    b_m: float
+    angle_deg: float
+    p_within_tolerance: float
+    errors_m: np.ndarray  # (N, 2): true minus planned position
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "id": self.id,
+            "p95_error_m": round(self.p95_error_m, 4),
+            "mean_error_m": [round(v, 4) for v in self.mean_error_m],
+            "ellipse": {
+                "a_m": round(self.a_m, 4),
+                "b_m": round(self.b_m, 4),
+                "angle_deg": round(self.angle_deg, 1),
+            },
+            "p_within_tolerance": round(self.p_within_tolerance, 3),
+        }
+
+
+@dataclass(frozen=True)
+class Prediction:
+    runs: int
+    tolerance_m: float
+    stations: list[StationPrediction]
+    vehicle_steps_per_s: float
+    seconds: float
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "runs": self.runs,
+            "tolerance_m": self.tolerance_m,
+            "stations": [s.to_json() for s in self.stations],
+            "vehicle_steps_per_s": round(self.vehicle_steps_per_s),
+            "seconds": round(self.seconds, 3),
+        }
+
+
+def mission_ops(
+    plan: Plan, checked: CheckResult, legs_travel_s: float
+) -> tuple[list[BatchOp], dict[str, tuple[float, float]]]:
+    """The plan as the batch simulator's operations, and each station's planned position."""
+    ops: list[BatchOp] = []
+    nominal: dict[str, tuple[float, float]] = {}
+    for step in compile_plan(plan, checked.items):
+        pose = step.pose_after
+        if step.kind == "line":
+            ops.append(BatchLine((pose.x_m, pose.y_m), pose.heading_rad))
+        elif step.kind == "turn":
+            item = step.item
+            radius = getattr(item, "radius_m", None) or plan.vehicle.turn_radius_m
+            ops.append(BatchTurn(getattr(item, "angle_rad", math.pi / 2), radius))
+        elif step.kind == "work" and step.station is not None:
+            sid = step.station.id
+            nominal.setdefault(sid, (pose.x_m, pose.y_m))
+            ops.append(BatchRest(2 * legs_travel_s + step.station.duration_s, mark=sid))
+    return ops, nominal
+
+
+def _ellipse(errors: np.ndarray) -> tuple[float, float, float]:
+    cov = np.cov(errors.T) if len(errors) > 1 else np.zeros((2, 2))
+    values, vectors = np.linalg.eigh(cov)
+    values = np.maximum(values, 0.0)
+    major = vectors[:, 1]
+    angle = math.degrees(math.atan2(major[1], major[0]))
+    angle = (angle + 90.0) % 180.0 - 90.0  # an axis, not a direction
+    return (
+        math.sqrt(CHI2_2DOF_95 * values[1]),
+        math.sqrt(CHI2_2DOF_95 * values[0]),
+        angle,
+    )
+
+
+def predict_plan(
+    plan: Plan,
+    checked: CheckResult,
+    *,
+    runs: int = 1000,
+    seed: int = 1,
+    profile: VehicleProfile | None = None,
+    params: ControllerParams | None = None,
+) -> Prediction:
+    """Monte Carlo prediction of every station's error (see the module docstring)."""
+    profile = profile or paper_profile()
+    ops, nominal = mission_ops(plan, checked, profile.leg_travel_s)
+    start = (plan.start.x_m, plan.start.y_m, plan.start.heading_rad)
+    began = time.perf_counter()
+    # The units of `trackpilot run --seed k` for k = seed .. seed + runs - 1.
+    units = units_from_seeds(range(seed, seed + runs), profile)
+    result = simulate_batch(
+        ops,
+        units=runs,
+        profile=profile,
+        rng=np.random.default_rng(np.random.SeedSequence([seed, runs, 8])),
+        start=start,
+        params=params,
+        unit_arrays=units,
+    )
+    seconds = time.perf_counter() - began
+    stations = []
+    for sid, (nx, ny) in nominal.items():
+        errors = result.truth[sid][:, :2] - np.array([nx, ny])
+        radial = np.hypot(errors[:, 0], errors[:, 1])
+        a, b, angle = _ellipse(errors)
+        stations.append(
+            StationPrediction(
+                id=sid,
+                p95_error_m=float(np.quantile(radial, 0.95)),
+                mean_error_m=(float(errors[:, 0].mean()), float(errors[:, 1].mean())),
+                a_m=a,
+                b_m=b,
+                angle_deg=angle,
+                p_within_tolerance=float(np.mean(radial <= plan.tolerance_m)),
+                errors_m=errors,
+            )
+        )
+    return Prediction(
+        runs=runs,
+        tolerance_m=plan.tolerance_m,
+        stations=stations,
+        vehicle_steps_per_s=result.vehicle_steps / seconds if seconds > 0 else 0.0,
+        seconds=seconds,
+    )

@@ -1,0 +1,71 @@
+"""``trackpilot predict``: each station's accuracy before the job, by Monte Carlo."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich import box
+from rich.console import Console
+from rich.table import Table
+
+from mission.plan_commands import load_and_check
+from mission.predict import predict_plan
+
+_err = Console(stderr=True, soft_wrap=True)
+_out = Console(soft_wrap=True)
+
+
+def predict(
+    plan: Annotated[Path, typer.Argument(help="The site plan (YAML).", show_default=False)],
+    runs: Annotated[
+        int, typer.Option("--runs", min=10, max=100_000, help="Simulated missions.")
+    ] = 1000,
+    seed: Annotated[int, typer.Option(help="Seed of the simulated units.")] = 1,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the prediction as JSON.")] = False,
+) -> None:
+    """Predict each station's error: N simulated missions on units of the vehicle profile."""
+    loaded, checked = load_and_check(plan)
+    if checked is None or loaded.plan is None or not checked.valid:
+        findings = checked.findings if checked is not None else loaded.findings
+        for f in findings:
+            if f.severity == "error":
+                _err.print(f.format(str(plan)), markup=False, highlight=False)
+        _err.print(
+            f"error: {plan} is not valid; fix it first (trackpilot validate)",
+            markup=False,
+            highlight=False,
+        )
+        raise typer.Exit(1)
+    p = loaded.plan
+    result = predict_plan(p, checked, runs=runs, seed=seed)
+    if as_json:
+        typer.echo(json.dumps(result.to_json()))
+        return
+    table = Table(
+        title=f"{p.name}: {runs} simulated missions, tolerance ±{p.tolerance_m * 1000:.0f} mm",
+        box=box.SIMPLE_HEAD,
+        pad_edge=False,
+    )
+    for col in ("station", "p95", "mean error x, y", "95 % ellipse a × b", "axis", "within"):
+        table.add_column(col, justify="left" if col == "station" else "right", no_wrap=True)
+    for s in result.stations:
+        table.add_row(
+            s.id,
+            f"{s.p95_error_m * 1000:.0f} mm",
+            f"{s.mean_error_m[0] * 1000:+.0f}, {s.mean_error_m[1] * 1000:+.0f} mm",
+            f"{s.a_m * 1000:.0f} × {s.b_m * 1000:.0f} mm",
+            f"{s.angle_deg:.0f}°",
+            f"{s.p_within_tolerance * 100:.0f} %",
+        )
+    _out.print(table)
+    missed = [s.id for s in result.stations if s.p_within_tolerance < 0.95]
+    _out.print(
+        f"{len(missed)} of {len(result.stations)} stations below 95 % within tolerance"
+        + (f": {', '.join(missed)}" if missed else "")
+        + f" ({result.seconds:.1f} s, {result.vehicle_steps_per_s:,.0f} vehicle steps/s)",
+        markup=False,
+        highlight=False,
+    )
