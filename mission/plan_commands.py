@@ -12,7 +12,16 @@ from rich import box
 from rich.console import Console
 from rich.table import Table
 
-from mission.plan import CheckResult, LoadResult, PlanFileError, check_plan, compile_plan, load_plan
+from mission.plan import (
+    CheckResult,
+    Finding,
+    LoadResult,
+    Plan,
+    PlanFileError,
+    check_plan,
+    compile_plan,
+    load_plan,
+)
 from mission.plan.svg import render_svg
 
 app = typer.Typer(help="Show and improve site plans.", no_args_is_help=True)
@@ -38,9 +47,21 @@ def load_and_check(path: Path) -> tuple[LoadResult, CheckResult | None]:
 def validate(
     plan: PlanArg,
     as_json: Annotated[bool, typer.Option("--json", help="Print the findings as JSON.")] = False,
+    predict: Annotated[
+        int,
+        typer.Option(
+            "--predict",
+            min=0,
+            max=100_000,
+            help="Warn from N simulated missions (trackpilot predict) in place of the "
+            "desk estimate of each station's accuracy; 0: the desk estimate.",
+        ),
+    ] = 0,
 ) -> None:
     """Check a site plan: every error and warning at file:line:column, then a summary."""
     loaded, checked = load_and_check(plan)
+    if predict and checked is not None and loaded.plan is not None and checked.valid:
+        _use_prediction(loaded.plan, checked, predict)
     findings = checked.findings if checked is not None else loaded.findings
     summary = checked.summary if checked is not None else None
     valid = not any(f.severity == "error" for f in findings)
@@ -83,6 +104,15 @@ def show(
         Path | None,
         typer.Option("--svg", help="Also draw the plan to this SVG file.", show_default=False),
     ] = None,
+    predict: Annotated[
+        int,
+        typer.Option(
+            "--predict",
+            min=0,
+            max=100_000,
+            help="Draw each station's 95 % error ellipse from N simulated missions.",
+        ),
+    ] = 0,
 ) -> None:
     """The plan's movement commands with nominal poses and clearances; --svg draws it."""
     loaded, checked = load_and_check(plan)
@@ -123,13 +153,55 @@ def show(
         _out.print(f.format(str(plan)), markup=False, highlight=False)
     if svg is not None:
         try:
-            svg.write_text(render_svg(p, checked), encoding="utf-8")
+            ellipses = None
+            if predict and checked.valid:
+                from mission.predict import predict_plan
+
+                nominal = {s.station.id: s.pose_after for s in steps if s.kind == "work"}
+                stations = predict_plan(p, checked, runs=predict).stations
+                ellipses = {
+                    s.id: (
+                        nominal[s.id].x_m + s.mean_error_m[0],
+                        nominal[s.id].y_m + s.mean_error_m[1],
+                        s.a_m,
+                        s.b_m,
+                        s.angle_deg,
+                    )
+                    for s in stations
+                }
+                # The stations' colours then say what the prediction says.
+                checked.predicted_error_m.update({s.id: s.p95_error_m for s in stations})
+            svg.write_text(render_svg(p, checked, ellipses=ellipses), encoding="utf-8")
         except OSError as exc:
             _err.print(f"error: cannot write {svg}: {exc.strerror or exc}")
             raise typer.Exit(2) from None
         _out.print(f"drawn to {svg}", markup=False, highlight=False)
     if errors:
         raise typer.Exit(1)
+
+
+def _use_prediction(p: Plan, checked: CheckResult, runs: int) -> None:
+    """Replace the desk estimate's accuracy warnings by the Monte Carlo prediction's."""
+    from mission.predict import predict_plan
+
+    prediction = predict_plan(p, checked, runs=runs)
+    desk = "may miss its ±"
+    checked.findings = [f for f in checked.findings if desk not in f.message]
+    marks = {s.id: s.mark for s in p.stations}
+    for s in prediction.stations:
+        checked.predicted_error_m[s.id] = s.p95_error_m
+        if s.p_within_tolerance < 0.95:
+            checked.findings.append(
+                Finding.at(
+                    marks[s.id],
+                    "warning",
+                    f"station {s.id} may miss its ±{p.tolerance_m * 1000:.0f} mm tolerance: "
+                    f"in {runs} simulated missions {s.p_within_tolerance * 100:.0f} % were "
+                    f"within it, p95 error {s.p95_error_m * 1000:.0f} mm; add a landmark "
+                    "check or shorten the route to it",
+                )
+            )
+    checked.findings.sort(key=lambda f: (f.line, f.column, f.severity))
 
 
 def _count(n: int, noun: str) -> str:

@@ -80,8 +80,18 @@ class _Canvas:
         )
 
 
-def render_svg(plan: Plan, result: CheckResult, *, title: str | None = None) -> str:
-    """The SVG document for ``plan`` as checked in ``result``."""
+Ellipse = tuple[float, float, float, float, float]  # centre x, y; a, b (m); angle (°)
+
+
+def render_svg(
+    plan: Plan,
+    result: CheckResult,
+    *,
+    title: str | None = None,
+    ellipses: dict[str, Ellipse] | None = None,
+) -> str:
+    """The SVG document for ``plan`` as checked in ``result``; ``ellipses`` (by station)
+    are the predicted 95 % error ellipses, drawn to scale about each station."""
     site = shapely.Polygon(plan.site.boundary)
     swept_parts = [h for g in result.items for h in g.hulls]
     everything = shapely.union_all([site, *swept_parts])
@@ -173,6 +183,15 @@ def render_svg(plan: Plan, result: CheckResult, *, title: str | None = None) -> 
             f'<circle cx="{px:.1f}" cy="{py:.1f}" r="7" fill="{colour}" stroke="#222" '
             'stroke-width="1.5"/>'
         )
+        if ellipses and item.id in ellipses:
+            ex, ey, a, b, angle = ellipses[item.id]
+            cx, cy = c.xy(ex, ey)
+            c.add(
+                f'<ellipse cx="{cx:.1f}" cy="{cy:.1f}" rx="{max(a * c.scale, 1):.1f}" '
+                f'ry="{max(b * c.scale, 1):.1f}" transform="rotate({-angle:.1f} {cx:.1f} '
+                f'{cy:.1f})" fill="{colour}" fill-opacity="0.25" stroke="{colour}" '
+                'stroke-width="1.5"/>'
+            )
         # Keep labels of stations that stand close together from overlapping.
         dy = -12
         while any(abs(px - qx) < 40 and abs(py + dy - qy) < 14 for qx, qy in placed):

@@ -1,0 +1,93 @@
+"""trackpilot predict: Monte Carlo accuracy of each station, against the runs of the same seeds."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from mission.cli import app
+from mission.plan import check_plan, compile_plan, load_plan
+from mission.predict import predict_plan
+
+ROOT = Path(__file__).parents[2]
+SMALL = ROOT / "tests" / "plans" / "small-room.yaml"
+runner = CliRunner()
+
+
+def test_predict_json_has_the_documented_fields():
+    result = runner.invoke(app, ["predict", str(SMALL), "--runs", "60", "--json"])
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.output)
+    assert out["runs"] == 60 and out["vehicle_steps_per_s"] > 0
+    assert [s["id"] for s in out["stations"]] == ["A", "B", "C"]
+    for s in out["stations"]:
+        e = s["ellipse"]
+        assert e["a_m"] >= e["b_m"] >= 0.0 and -90.0 <= e["angle_deg"] <= 90.0
+        assert 0.0 <= s["p_within_tolerance"] <= 1.0
+        assert s["p95_error_m"] > 0.0
+
+
+def test_predict_table_and_a_refused_plan(tmp_path):
+    result = runner.invoke(app, ["predict", str(SMALL), "--runs", "30"])
+    assert result.exit_code == 0 and "simulated missions" in result.output
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(SMALL.read_text().replace("line: 2.0", "line: 20.0"))
+    result = runner.invoke(app, ["predict", str(bad)])
+    assert result.exit_code == 1 and "not valid" in result.output
+
+
+def test_errors_grow_along_the_route_and_the_ellipse_fits_them():
+    plan = load_plan(SMALL).plan
+    prediction = predict_plan(plan, check_plan(plan), runs=400)
+    a, b, c = prediction.stations
+    assert a.p95_error_m < b.p95_error_m  # the turn costs accuracy
+    for s in prediction.stations:
+        # About 95 % of the units fall inside their own 95 % ellipse.
+        centred = s.errors_m - np.array(s.mean_error_m)
+        rot = math.radians(s.angle_deg)
+        u = centred @ np.array([[math.cos(rot), -math.sin(rot)], [math.sin(rot), math.cos(rot)]])
+        inside = (u[:, 0] / s.a_m) ** 2 + (u[:, 1] / max(s.b_m, 1e-9)) ** 2 <= 1.0
+        assert 0.9 <= inside.mean() <= 0.99, s.id
+
+
+def test_prediction_agrees_with_runs_of_the_same_seeds(tmp_path):
+    plan = load_plan(SMALL).plan
+    checked = check_plan(plan)
+    seeds = range(1, 41)
+    prediction = predict_plan(plan, checked, runs=len(seeds), seed=1)
+    nominal = {
+        s.station.id: s.pose_after for s in compile_plan(plan, checked.items) if s.kind == "work"
+    }
+    errors = {sid: [] for sid in nominal}
+    for seed in seeds:
+        out = tmp_path / f"r{seed}"
+        result = runner.invoke(
+            app, ["run", str(SMALL), "--seed", str(seed), "--no-record", "--json", "--out", str(out)]
+        )
+        assert result.exit_code == 0, result.output
+        for st in json.loads(result.output)["stations"]:
+            n = nominal[st["id"]]
+            errors[st["id"]].append(
+                math.hypot(st["measured"]["x_m"] - n.x_m, st["measured"]["y_m"] - n.y_m)
+            )
+    for s in prediction.stations:
+        measured = float(np.quantile(errors[s.id], 0.95))
+        assert s.p95_error_m == pytest.approx(measured, rel=0.25), s.id
+
+
+def test_validate_warns_from_the_prediction():
+    result = runner.invoke(app, ["validate", str(SMALL), "--predict", "100"])
+    assert result.exit_code == 0
+    assert "simulated missions" in result.output
+    desk = runner.invoke(app, ["validate", str(SMALL)])
+    assert "simulated missions" not in desk.output
+
+
+def test_plan_show_draws_the_ellipses(tmp_path):
+    svg = tmp_path / "p.svg"
+    result = runner.invoke(app, ["plan", "show", str(SMALL), "--svg", str(svg), "--predict", "50"])
+    assert result.exit_code == 0
+    assert svg.read_text().count("<ellipse") == 3
