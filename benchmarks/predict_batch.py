@@ -89,8 +89,7 @@ def main() -> None:
         plan = replace(
             plan,
             route=tuple(
-                replace(i, duration_s=0.0) if isinstance(i, StationItem) else i
-                for i in plan.route
+                replace(i, duration_s=0.0) if isinstance(i, StationItem) else i for i in plan.route
             ),
         )
     checked = check_plan(plan)
@@ -114,9 +113,7 @@ def main() -> None:
                 "loop_steps_per_mission": loop_steps // args.loop_runs,
                 "speedup": round(batch_rate / loop_rate, 1),
                 "target_speedup": 20,
-                "stations_p95_mm": {
-                    s.id: round(s.p95_error_m * 1000) for s in prediction.stations
-                },
+                "stations_p95_mm": {s.id: round(s.p95_error_m * 1000) for s in prediction.stations},
             },
             indent=2,
         )

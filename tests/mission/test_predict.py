@@ -42,7 +42,7 @@ def test_predict_table_and_a_refused_plan(tmp_path):
 def test_errors_grow_along_the_route_and_the_ellipse_fits_them():
     plan = load_plan(SMALL).plan
     prediction = predict_plan(plan, check_plan(plan), runs=400)
-    a, b, c = prediction.stations
+    a, b, _ = prediction.stations
     assert a.p95_error_m < b.p95_error_m  # the turn costs accuracy
     for s in prediction.stations:
         # About 95 % of the units fall inside their own 95 % ellipse.
@@ -65,7 +65,8 @@ def test_prediction_agrees_with_runs_of_the_same_seeds(tmp_path):
     for seed in seeds:
         out = tmp_path / f"r{seed}"
         result = runner.invoke(
-            app, ["run", str(SMALL), "--seed", str(seed), "--no-record", "--json", "--out", str(out)]
+            app,
+            ["run", str(SMALL), "--seed", str(seed), "--no-record", "--json", "--out", str(out)],
         )
         assert result.exit_code == 0, result.output
         for st in json.loads(result.output)["stations"]:

@@ -18,7 +18,7 @@ from vehicle.sim.batch import (
     units_from_seeds,
 )
 from vehicle.sim.experiments import seeded_unit
-from vehicle.sim.loop import TruePose, run_commands
+from vehicle.sim.loop import run_commands
 from vehicle.sim.model import PhysicalVehicle
 from vehicle.sim.profile import ideal_profile, paper_profile
 

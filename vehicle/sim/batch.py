@@ -33,7 +33,6 @@ from vehicle.params import ControllerParams
 from vehicle.sim.profile import VehicleProfile
 
 __all__ = [
-    "units_from_seeds",
     "BatchLine",
     "BatchRest",
     "BatchResult",
@@ -41,6 +40,7 @@ __all__ = [
     "UnitArrays",
     "draw_units",
     "simulate_batch",
+    "units_from_seeds",
     "units_of",
 ]
 
