@@ -15,6 +15,7 @@ from rich.table import Table
 from vehicle import Controller, LegsDown, LegsUp, Line, Pose, Turn
 from vehicle.commands import Command
 from vehicle.controller import EventKind
+from vehicle.params import ControllerParams, improved_params
 from vehicle.sim import IdealVehicle, TruePose, ideal_params, run_commands
 from vehicle.sim.experiments import PAPER_RESULTS, child_seed, paper_table, umbmark
 from vehicle.sim.model import PhysicalVehicle
@@ -103,15 +104,50 @@ def paper(
     runs: Annotated[int, typer.Option(help="Runs of each experiment (one unit each).")] = 20,
     seed: Annotated[int, typer.Option(help="Seed of the per-unit variation and noise.")] = 1,
     as_json: Annotated[bool, typer.Option("--json", help="Print the table as JSON.")] = False,
+    controller: Annotated[
+        str,
+        typer.Option(
+            help="'paper': the paper's controller; 'improved': with software slack take-up, "
+            "cross-track correction and a longer gyro bias window before turns; 'both'."
+        ),
+    ] = "paper",
 ) -> None:
     """Reproduce the paper's experiments (line, curve, Fig. 3) with and without slack take-up."""
     _check_positive(runs, "--runs")
-    table = paper_table(runs=runs, seed=seed)
+    if controller not in ("paper", "improved", "both"):
+        _err.print(f"error: --controller must be paper, improved or both, not {controller!r}")
+        raise typer.Exit(2)
+    which = ["paper", "improved"] if controller == "both" else [controller]
+    tables = {
+        name: paper_table(
+            runs=runs,
+            seed=seed,
+            controller_params=ControllerParams(improved=improved_params())
+            if name == "improved"
+            else None,
+        )
+        for name in which
+    }
     if as_json:
-        typer.echo(json.dumps({"seed": seed, "experiments": [s.to_json() for s in table]}))
+        typer.echo(
+            json.dumps(
+                {
+                    "seed": seed,
+                    "controllers": {
+                        name: [s.to_json() for s in table] for name, table in tables.items()
+                    },
+                    "experiments": [s.to_json() for s in tables[which[0]]],
+                }
+            )
+        )
         return
+    for name, table in tables.items():
+        _paper_table(table, seed, name)
+
+
+def _paper_table(table: list, seed: int, controller: str) -> None:  # type: ignore[type-arg]
     out = Table(
-        title=f"The paper's experiments, profile 'paper', seed {seed}",
+        title=f"The paper's experiments, profile 'paper', {controller} controller, seed {seed}",
         box=box.SIMPLE_HEAD,
         show_edge=False,
         pad_edge=False,

@@ -28,6 +28,7 @@ from vehicle.legs import LegPosition, LegsController, leg_position
 from vehicle.motion import CurveMove, LinearMove, TrackOrders
 from vehicle.params import ControllerParams
 from vehicle.regulator import IncrementalPI
+from vehicle.slack import SlackModel
 from vehicle.valve import speed_to_volts
 
 __all__ = [
@@ -132,6 +133,8 @@ class Controller:
         self._odo_right = TrackOdometer(p.geometry.wheel_diameter_m, p.encoder)
         self._bias = GyroBiasEstimator(p.gyro, p.nominal_period_s)
         self._estimator = PoseEstimator(pose)
+        self._slack_left = SlackModel(p.improved.slack_m)
+        self._slack_right = SlackModel(p.improved.slack_m)
         limit_l = p.valve_left.speed_at_max_mps
         limit_r = p.valve_right.speed_at_max_mps
         self._pi_left = IncrementalPI(p.track_gains, output_limit=limit_l)
@@ -205,6 +208,7 @@ class Controller:
                     self._estimator.pose,
                     self.params.linear,
                     self.params.geometry.track_distance_m,
+                    cross_track_per_m=self.params.improved.cross_track_per_m,
                 )
             case Turn(angle_rad=a, radius_m=radius):
                 self._begin(command, State.MOVING)
@@ -342,11 +346,14 @@ class Controller:
         self._check_gyro_still(left.speed_mps, right.speed_mps, rate, dt_s, events)
 
         # The estimate integrates whatever the vehicle did, whatever the state.
+        # The tracks' gaps follow the wheels whatever the move (software slack take-up).
+        moved_left = self._slack_left.step(left.delta_m)
+        moved_right = self._slack_right.step(right.delta_m)
         if isinstance(self._move, CurveMove) and not self._awaiting_bias:
             along, cross = p.geometry.turn_displacement_m(self._move.radius_m)
             self._estimator.update_curve(rate, dt_s, along, cross)
         else:
-            self._estimator.update_linear(left.delta_m, right.delta_m, p.geometry.track_distance_m)
+            self._estimator.update_linear(moved_left, moved_right, p.geometry.track_distance_m)
 
         if self._state is State.MOVING:
             self._step_move(left.speed_mps, right.speed_mps, rate, dt_s, events)
@@ -387,7 +394,7 @@ class Controller:
         if self._awaiting_bias:
             # The paper estimates the drift from the samples just before a turn: wait,
             # still, until the bias window since the last stop is long enough.
-            if self._bias.samples < p.gyro.bias_min_samples:
+            if self._bias.samples < max(p.gyro.bias_min_samples, p.improved.turn_bias_samples):
                 return
             self._awaiting_bias = False
             self._elapsed_s = 0.0

@@ -33,18 +33,24 @@ def heading_hold(
     heading_start_rad: float,
     heading_est_rad: float,
     params: LinearMoveParams,
+    cross_track_m: float = 0.0,
+    cross_track_per_m: float = 0.0,
+    direction: float = 1.0,
 ) -> float:
     """Angular speed order of a linear move, eq. (8), with ω_set = 0.
 
     ``ω_order = ω_set + K_ω·(ω_set - ω_est) + K_Ω·(Ω_start - Ω_est)``, limited to
     ``±max_omega_radps``. ``ω_est`` is eq. (3) from the tracks: the gyro is too noisy
-    at the low rates of a straight line (paper 3.3).
+    at the low rates of a straight line (paper 3.3). Beyond the paper, the improved
+    controller adds ``-K_y·y·direction`` for a lateral offset ``y`` (left positive)
+    from the line, so that the move holds the line and not only its heading.
     """
     omega_set = 0.0
     order = (
         omega_set
         + params.k_omega * (omega_set - omega_est_radps)
         + params.k_heading_per_s * wrap_angle(heading_start_rad - heading_est_rad)
+        - cross_track_per_m * cross_track_m * direction
     )
     return max(-params.max_omega_radps, min(params.max_omega_radps, order))
 
@@ -65,9 +71,16 @@ class LinearMove:
     """A straight move of ``distance_m`` along the heading at its start (paper 3.3)."""
 
     def __init__(
-        self, distance_m: float, start: Pose, params: LinearMoveParams, track_distance_m: float
+        self,
+        distance_m: float,
+        start: Pose,
+        params: LinearMoveParams,
+        track_distance_m: float,
+        *,
+        cross_track_per_m: float = 0.0,
     ) -> None:
         self.distance_m = distance_m
+        self._cross_track_per_m = cross_track_per_m
         self._start = start
         self._params = params
         self._r_m = track_distance_m
@@ -118,11 +131,16 @@ class LinearMove:
         if should_stop(remaining, measured, dt_s):
             return None
         self._last_speed = speed
+        c, s = math.cos(self._start.heading_rad), math.sin(self._start.heading_rad)
+        lateral = -(pose.x_m - self._start.x_m) * s + (pose.y_m - self._start.y_m) * c
         omega = heading_hold(
             omega_est_radps=omega_from_tracks(left_mps, right_mps, self._r_m),  # eq. (3)
             heading_start_rad=self._start.heading_rad,
             heading_est_rad=pose.heading_rad,
             params=p,
+            cross_track_m=lateral,
+            cross_track_per_m=self._cross_track_per_m,
+            direction=self._direction,
         )
         left, right = track_orders(self._direction * speed, omega, self._r_m)  # eq. (4)
         return TrackOrders(left, right)

@@ -184,6 +184,33 @@ class SensorCheckParams:
 
 
 @dataclass(frozen=True, kw_only=True)
+class ImprovedParams:
+    """Options beyond the paper's controller (issue 8, "drive better"); each off at 0.
+
+    - ``slack_m``: the tracks' slack (backlash). After a change of a track's
+      direction, the first ``slack_m`` of wheel travel turns the wheel in its gap
+      without moving the vehicle, so the estimate does not count it (half of it at
+      power-up, when where the gap stands is unknown). This is the paper's manual
+      slack take-up, done in software before every move and after every reversal.
+    - ``cross_track_per_m``: a line holds the line itself, not only its starting
+      heading: eq. (8) gains ``K_y·(lateral offset from the line)``, so that a small
+      heading error does not become a lateral error growing with distance.
+    - ``turn_bias_samples``: a turn waits for at least this many samples at rest for
+      its gyro bias (the paper's ten leave an error of the A/D's size).
+    """
+
+    slack_m: float = 0.0
+    cross_track_per_m: float = 0.0
+    turn_bias_samples: int = 0
+
+
+def improved_params() -> ImprovedParams:
+    """The improved controller's settings (assumptions: the paper profile's nominal
+    16 mm slack; a cross-track gain that closes an offset over a few metres)."""
+    return ImprovedParams(slack_m=0.016, cross_track_per_m=0.15, turn_bias_samples=60)
+
+
+@dataclass(frozen=True, kw_only=True)
 class ControllerParams:
     """All parameters of the controller core, in one place."""
 
@@ -210,3 +237,5 @@ class ControllerParams:
     # A period longer than this means the loop stalled: stop. ArduPilot treats a main
     # loop stalled for 200 ms as a failure (reliability.md). Assumption.
     max_period_s: float = 0.2
+    # The paper's controller by default; ``improved_params()`` for the improved one.
+    improved: ImprovedParams = field(default_factory=ImprovedParams)

@@ -93,3 +93,17 @@ def test_demo_table():
 def test_unknown_command_is_a_usage_error():
     result = runner.invoke(app, ["fly"])
     assert result.exit_code == 2
+
+
+def test_sim_paper_both_controllers_side_by_side():
+    from typer.testing import CliRunner as _Runner
+
+    result = _Runner().invoke(
+        app, ["sim", "paper", "--runs", "2", "--controller", "both", "--json"]
+    )
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.output)
+    assert set(out["controllers"]) == {"paper", "improved"}
+    assert len(out["controllers"]["improved"]) == 6
+    bad = _Runner().invoke(app, ["sim", "paper", "--controller", "better"])
+    assert bad.exit_code == 2 and "--controller must be" in bad.output

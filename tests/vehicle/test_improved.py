@@ -1,0 +1,87 @@
+"""The improved controller's options: software slack take-up, cross-track correction."""
+
+import math
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from vehicle.commands import Line, Turn
+from vehicle.estimator import Pose
+from vehicle.motion import LinearMove, heading_hold
+from vehicle.params import ControllerParams, LinearMoveParams, improved_params
+from vehicle.sim.experiments import child_seed, run_experiment
+from vehicle.slack import SlackModel
+
+
+@given(st.lists(st.floats(min_value=-0.02, max_value=0.02), min_size=1, max_size=60))
+def test_slack_model_moves_the_track_only_outside_its_gap(steps):
+    model = SlackModel(0.016)
+    wheel = ground = 0.0
+    for step in steps:
+        wheel += step
+        ground += model.step(step)
+        # The wheel is never further than half the gap from where the track sits
+        # (it starts in the middle), and the track never moves against the wheel.
+        assert abs(wheel - ground) <= 0.008 + 1e-12
+
+
+def test_slack_model_after_a_reversal_ignores_exactly_the_gap():
+    model = SlackModel(0.016)
+    model.step(0.5)  # engaged forward
+    assert model.step(-0.010) == 0.0  # in the gap
+    assert math.isclose(model.step(-0.010), -0.004)  # 6 mm of gap left, then 4 mm moved
+
+
+def test_no_slack_changes_nothing():
+    assert SlackModel(0.0).step(0.0123) == 0.0123
+
+
+def test_cross_track_steers_back_to_the_line_both_ways():
+    p = LinearMoveParams()
+    # 0.1 m left of the line, heading true: forward turns right, reverse turns left.
+    fwd = heading_hold(
+        omega_est_radps=0.0,
+        heading_start_rad=0.0,
+        heading_est_rad=0.0,
+        params=p,
+        cross_track_m=0.1,
+        cross_track_per_m=0.15,
+        direction=1.0,
+    )
+    back = heading_hold(
+        omega_est_radps=0.0,
+        heading_start_rad=0.0,
+        heading_est_rad=0.0,
+        params=p,
+        cross_track_m=0.1,
+        cross_track_per_m=0.15,
+        direction=-1.0,
+    )
+    assert fwd < 0.0 < back
+    move = LinearMove(2.0, Pose(0.0, 0.0, 0.0), p, 0.8, cross_track_per_m=0.15)
+    orders = move.step(
+        pose=Pose(0.5, 0.1, 0.0), left_mps=0.07, right_mps=0.07, elapsed_s=5.0, dt_s=0.05
+    )
+    assert orders is not None and orders.left_mps > orders.right_mps  # turning right
+
+
+def test_improved_controller_is_more_accurate_after_a_reversal():
+    root = np.random.SeedSequence(5)
+    commands = (Line(2.0), Turn(math.pi / 2), Line(-2.0))
+    result = {}
+    for name, params in (
+        ("paper", None),
+        ("improved", ControllerParams(improved=improved_params())),
+    ):
+        errors = []
+        for k in range(40):
+            o = run_experiment(
+                commands,
+                take_up_slack=True,
+                seed_sequence=child_seed(root, k),
+                controller_params=params,
+            )
+            errors.append(math.hypot(o.estimated.x_m - o.true.x_m, o.estimated.y_m - o.true.y_m))
+        result[name] = np.quantile(errors, 0.95)
+    assert result["improved"] < result["paper"]
