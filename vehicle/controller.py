@@ -135,6 +135,13 @@ class Controller:
         self._estimator = PoseEstimator(pose)
         self._slack_left = SlackModel(p.improved.slack_m)
         self._slack_right = SlackModel(p.improved.slack_m)
+        # Improved controller: where the tracks' gaps stand is unknown until taken up.
+        self._slack_known = p.improved.slack_m <= 0.0
+        self._takeup: list[int] = []  # tracks still to take up: 0 left, 1 right
+        self._takeup_dir = 1.0
+        self._takeup_settling = False
+        self._takeup_travel_m = 0.0
+        self._takeup_seen = 0
         limit_l = p.valve_left.speed_at_max_mps
         limit_r = p.valve_right.speed_at_max_mps
         self._pi_left = IncrementalPI(p.track_gains, output_limit=limit_l)
@@ -203,6 +210,7 @@ class Controller:
                 self._legs.start(LegPosition.UP)
             case Line(distance_m=d):
                 self._begin(command, State.MOVING)
+                self._plan_takeup(1.0 if d >= 0.0 else -1.0)
                 self._move = LinearMove(
                     d,
                     self._estimator.pose,
@@ -213,6 +221,7 @@ class Controller:
             case Turn(angle_rad=a, radius_m=radius):
                 self._begin(command, State.MOVING)
                 self._awaiting_bias = True
+                self._plan_takeup(1.0)  # both tracks drive forward in a turn
                 self._move = CurveMove(
                     a,
                     radius if radius is not None else self.params.curve.radius_m,
@@ -220,6 +229,50 @@ class Controller:
                     self.params.curve,
                     self.params.geometry.track_distance_m,
                 )
+
+    def _plan_takeup(self, direction: float) -> None:
+        """Before the first move with the gaps unknown: take each track's slack up."""
+        if self._slack_known:
+            return
+        self._takeup = [0, 1]
+        self._takeup_dir = direction
+        self._takeup_settling = False
+        self._takeup_travel_m = 0.0
+        self._takeup_seen = 0
+        self._awaiting_bias = True  # the pivot is seen against a fresh gyro bias
+
+    def _step_takeup(self, left_mps: float, right_mps: float, rate_radps: float) -> None:
+        """Creep one track until the vehicle pivots on it, stop, and go on to the next."""
+        p = self.params
+        imp = p.improved
+        track = self._takeup[0]
+        if not self._takeup_settling:
+            speed = self._takeup_dir * imp.takeup_speed_mps
+            self._orders = TrackOrders(speed, 0.0) if track == 0 else TrackOrders(0.0, speed)
+            self._takeup_travel_m += abs(left_mps if track == 0 else right_mps) * p.nominal_period_s
+            self._takeup_seen = (
+                self._takeup_seen + 1 if abs(rate_radps) > imp.takeup_pivot_radps else 0
+            )
+            # Two samples of pivoting, or twice the slack turned without one: it bites.
+            if self._takeup_seen >= 2 or self._takeup_travel_m > 2.0 * imp.slack_m:
+                self._takeup_settling = True
+                self._orders = TrackOrders(0.0, 0.0)
+                self._pi_left.reset()
+                self._pi_right.reset()
+                self._still_s = 0.0
+            return
+        still = abs(left_mps) < p.stopped_speed_mps and abs(right_mps) < p.stopped_speed_mps
+        self._still_s = self._still_s + p.nominal_period_s if still else 0.0
+        if self._still_s < p.stopped_hold_s:
+            return
+        (self._slack_left if track == 0 else self._slack_right).engage(self._takeup_dir)
+        self._takeup.pop(0)
+        self._takeup_settling = False
+        self._takeup_travel_m = 0.0
+        self._takeup_seen = 0
+        if not self._takeup:
+            self._slack_known = True
+            self._elapsed_s = 0.0
 
     def _refusal(self, command: Command) -> str | None:
         state = self._state
@@ -277,8 +330,15 @@ class Controller:
         self._pi_right.reset()
 
     def _request_stop(self) -> None:
-        if self._awaiting_bias:
-            # The turn has not started: there is nothing to ramp down.
+        if self._takeup and not self._awaiting_bias:
+            # Taking up slack: nothing to ramp down but a creep; stop at once.
+            self._takeup = []
+            self._stopping = True
+            self._orders = TrackOrders(0.0, 0.0)
+            self._elapsed_s = 0.0
+        elif self._awaiting_bias:
+            # The turn (or the take-up) has not started: there is nothing to ramp down.
+            self._takeup = []
             self._awaiting_bias = False
             self._stopping = True
             self._elapsed_s = 0.0
@@ -294,6 +354,7 @@ class Controller:
         self._pending.append(Event(EventKind.RESET, "reset: ready"))
 
     def _end_command(self) -> None:
+        self._takeup = []  # an unfinished take-up leaves the gaps unknown: done again later
         self._command = None
         self._move = None
         self._stopping = False
@@ -349,7 +410,11 @@ class Controller:
         # The tracks' gaps follow the wheels whatever the move (software slack take-up).
         moved_left = self._slack_left.step(left.delta_m)
         moved_right = self._slack_right.step(right.delta_m)
-        if isinstance(self._move, CurveMove) and not self._awaiting_bias:
+        if self._takeup and not self._awaiting_bias:
+            # Taking up slack the vehicle only pivots a little on one track: the gyro
+            # sees that; the centre moves by half the bitten travel at most (~1 mm).
+            self._estimator.update_curve(rate, dt_s, 0.0, 0.0)
+        elif isinstance(self._move, CurveMove) and not self._awaiting_bias:
             along, cross = p.geometry.turn_displacement_m(self._move.radius_m)
             self._estimator.update_curve(rate, dt_s, along, cross)
         else:
@@ -398,9 +463,19 @@ class Controller:
                 return
             self._awaiting_bias = False
             self._elapsed_s = 0.0
-            self._estimator.begin_curve()
-            assert isinstance(move, CurveMove)
-            move.restart_from(self._estimator.heading_unwrapped_rad)
+            if isinstance(move, CurveMove):
+                self._estimator.begin_curve()
+                move.restart_from(self._estimator.heading_unwrapped_rad)
+        if self._takeup:
+            self._step_takeup(left_mps, right_mps, rate_radps)
+            if self._takeup:
+                return
+            if isinstance(move, CurveMove):
+                self._estimator.begin_curve()
+                move.restart_from(self._estimator.heading_unwrapped_rad)
+            else:
+                move.restart_from(self._estimator.pose)
+            return
         if not self._stopping:
             if isinstance(move, LinearMove):
                 orders = move.step(

@@ -88,6 +88,12 @@ class LinearMove:
         self._ramp_down: _RampDown | None = None
         self._last_speed = 0.0
 
+    def restart_from(self, start: Pose) -> None:
+        """Count the line from ``start`` (where the vehicle stands when it really starts),
+        with what was left of it then."""
+        self.distance_m = self._direction * self.remaining_m(start)
+        self._start = start
+
     def travelled_m(self, pose: Pose) -> float:
         """Signed distance travelled along the start heading."""
         c, s = math.cos(self._start.heading_rad), math.sin(self._start.heading_rad)

@@ -197,11 +197,19 @@ class ImprovedParams:
       heading error does not become a lateral error growing with distance.
     - ``turn_bias_samples``: a turn waits for at least this many samples at rest for
       its gyro bias (the paper's ten leave an error of the A/D's size).
+
+    With ``slack_m`` set, the first move after power-up begins with a physical
+    take-up (below); afterwards the gap's place is known and followed.
     """
 
     slack_m: float = 0.0
     cross_track_per_m: float = 0.0
     turn_bias_samples: int = 0
+    # Physical take-up at power-up, where the gap stands unknown: each track in turn
+    # creeps in the first move's direction until the gyro sees the vehicle pivot on
+    # it; the gap is then known. Assumptions: creep and pivot threshold.
+    takeup_speed_mps: float = 0.01
+    takeup_pivot_radps: float = math.radians(0.2)
 
 
 def improved_params() -> ImprovedParams:

@@ -20,6 +20,10 @@ class SlackModel:
         self._slack_m = max(0.0, slack_m)
         self._gap_m = self._slack_m / 2.0
 
+    def engage(self, direction: float) -> None:
+        """The track has just been seen to bite in ``direction`` (+1 forward, -1 back)."""
+        self._gap_m = self._slack_m if direction > 0 else 0.0
+
     def step(self, wheel_m: float) -> float:
         """The distance the track moved on the floor for a wheel step of ``wheel_m``."""
         if self._slack_m == 0.0:

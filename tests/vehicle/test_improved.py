@@ -85,3 +85,57 @@ def test_improved_controller_is_more_accurate_after_a_reversal():
             errors.append(math.hypot(o.estimated.x_m - o.true.x_m, o.estimated.y_m - o.true.y_m))
         result[name] = np.quantile(errors, 0.95)
     assert result["improved"] < result["paper"]
+
+
+def _line_errors(params, k_units=30, take_up=False):
+    root = np.random.SeedSequence(9)
+    errors = []
+    for k in range(k_units):
+        o = run_experiment(
+            (Line(1.5),),
+            take_up_slack=take_up,
+            seed_sequence=child_seed(root, k),
+            controller_params=params,
+        )
+        errors.append(math.hypot(o.estimated.x_m - o.true.x_m, o.estimated.y_m - o.true.y_m))
+    return np.quantile(errors, 0.95)
+
+
+def test_automatic_take_up_makes_slack_present_as_good_as_taken_up_by_hand():
+    improved = ControllerParams(improved=improved_params())
+    paper_present = _line_errors(None)
+    improved_present = _line_errors(improved)
+    paper_by_hand = _line_errors(None, take_up=True)
+    assert improved_present < 0.6 * paper_present
+    assert improved_present < 1.5 * paper_by_hand
+
+
+def test_take_up_happens_once_and_a_stop_ends_it():
+    from vehicle.commands import Stop
+    from vehicle.controller import Controller, State
+    from vehicle.sim.loop import run_commands
+    from vehicle.sim.model import PhysicalVehicle
+    from vehicle.sim.profile import paper_profile
+
+    params = ControllerParams(improved=improved_params())
+    controller = Controller(params)
+    vehicle = PhysicalVehicle(paper_profile(), np.random.default_rng(3))
+    run_commands(controller, vehicle, [Line(0.3)], periods=vehicle.periods())
+    assert controller._slack_known
+    controller.submit(Line(0.3))
+    assert controller._takeup == []  # the gaps are known now: no second take-up
+
+    fresh = Controller(params)
+    vehicle = PhysicalVehicle(paper_profile(), np.random.default_rng(4))
+    reading = vehicle.read()
+    fresh.step(reading, 0.05)
+    fresh.submit(Line(1.0))
+    for _ in range(60):  # through the bias wait into the take-up
+        vehicle.write(fresh.step(vehicle.read(), 0.05).outputs)
+        vehicle.advance(0.05)
+    assert fresh._takeup
+    fresh.submit(Stop())
+    for _ in range(200):
+        vehicle.write(fresh.step(vehicle.read(), 0.05).outputs)
+        vehicle.advance(0.05)
+    assert fresh.state is State.IDLE and not fresh._slack_known
