@@ -23,6 +23,7 @@ from mission.plan_commands import load_and_check
 from mission.robot import SimulatedRobot
 from mission.runfiles import RunDir, plan_hash
 from vehicle import Controller, Pose, SetPose
+from vehicle.params import ControllerParams, improved_params
 from vehicle.sim.experiments import seeded_unit
 from vehicle.sim.loop import TruePose
 from vehicle.sim.model import PhysicalVehicle
@@ -36,13 +37,28 @@ def _fail(message: str, code: int = ExitCode.USAGE) -> typer.Exit:
     return typer.Exit(code)
 
 
+CONTROLLERS = ("paper", "improved")
+
+
+def controller_params(name: str) -> ControllerParams:
+    """The controller core's parameters: the paper's, or with the improved options."""
+    return (
+        ControllerParams(improved=improved_params()) if name == "improved" else ControllerParams()
+    )
+
+
 def simulated_link(
-    seed: int, start: TruePose, *, resumes: int = 0, realtime: bool = False
+    seed: int,
+    start: TruePose,
+    *,
+    resumes: int = 0,
+    realtime: bool = False,
+    controller: str = "paper",
 ) -> InProcessLink:
     """The in-process simulated vehicle of ``seed`` at ``start``."""
     unit, rng = seeded_unit(seed, resumes=resumes)
     vehicle = PhysicalVehicle(unit, rng, pose=start)
-    link = InProcessLink(Controller(), vehicle)
+    link = InProcessLink(Controller(controller_params(controller)), vehicle)
     if realtime:
         link.realtime = True
     return link
@@ -58,6 +74,13 @@ def run(
         ),
     ] = "sim",
     seed: Annotated[int, typer.Option(help="Seed of the simulated vehicle and robot.")] = 1,
+    controller: Annotated[
+        str,
+        typer.Option(
+            help="The simulated vehicle's controller core: 'paper', or 'improved' "
+            "(automatic slack take-up, cross-track correction; docs/accuracy.md)."
+        ),
+    ] = "paper",
     out: Annotated[
         Path | None,
         typer.Option(
@@ -106,6 +129,14 @@ def run(
 ) -> None:
     """Carry out a site plan: check it, drive it station by station, report each station."""
     import os
+
+    if controller not in CONTROLLERS:
+        raise _fail(f"--controller must be 'paper' or 'improved', not {controller!r}")
+    if controller != "paper" and vehicle != "sim":
+        raise _fail(
+            "--controller chooses the simulated vehicle's controller core; a vehicle over "
+            "TCP runs its own (trackpilot vehicle serve)"
+        )
 
     if view and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         raise _fail(
@@ -156,6 +187,7 @@ def run(
             "plan_hash": digest,
             "seed": seed,
             "vehicle": vehicle,
+            "controller": controller,
             "resumes": 0,
         }
     (run_dir.path / "run.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
@@ -213,7 +245,12 @@ def run(
 
 
 def open_simulated(
-    p: Any, seed: int, checkpoint: dict[str, Any] | None, resumes: int = 0, realtime: bool = False
+    p: Any,
+    seed: int,
+    checkpoint: dict[str, Any] | None,
+    resumes: int = 0,
+    realtime: bool = False,
+    controller: str = "paper",
 ) -> InProcessLink:
     """The in-process simulated vehicle for a fresh run, or restored from a checkpoint.
 
@@ -222,9 +259,11 @@ def open_simulated(
     """
     start = TruePose(p.start.x_m, p.start.y_m, p.start.heading_rad)
     if checkpoint is None:
-        return simulated_link(seed, start, realtime=realtime)
+        return simulated_link(seed, start, realtime=realtime, controller=controller)
     truth = checkpoint.get("truth") or [start.x_m, start.y_m, start.heading_rad]
-    link = simulated_link(seed, TruePose(*truth), resumes=resumes, realtime=realtime)
+    link = simulated_link(
+        seed, TruePose(*truth), resumes=resumes, realtime=realtime, controller=controller
+    )
     link.vehicle.place(TruePose(*truth), legs_down=checkpoint.get("legs") != "up")
     link.runtime.tick()
     est = checkpoint["estimated"]
@@ -242,7 +281,14 @@ def _open_link(
     secret_file: Path | None,
 ) -> VehicleLink:
     if vehicle == "sim":
-        return open_simulated(p, seed, checkpoint, int(meta.get("resumes", 0)), realtime)
+        return open_simulated(
+            p,
+            seed,
+            checkpoint,
+            int(meta.get("resumes", 0)),
+            realtime,
+            str(meta.get("controller", "paper")),
+        )
     if vehicle.startswith("tcp://"):
         from mission.tcp_link import TcpLink, parse_address
 

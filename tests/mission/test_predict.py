@@ -92,3 +92,20 @@ def test_plan_show_draws_the_ellipses(tmp_path):
     result = runner.invoke(app, ["plan", "show", str(SMALL), "--svg", str(svg), "--predict", "50"])
     assert result.exit_code == 0
     assert svg.read_text().count("<ellipse") == 3
+
+
+def test_run_with_the_improved_controller(tmp_path):
+    out = tmp_path / "imp"
+    result = runner.invoke(
+        app,
+        ["run", str(SMALL), "--controller", "improved", "--no-record", "--json", "--out", str(out)],
+    )
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.output)["completed"]
+    assert json.loads((out / "run.json").read_text())["controller"] == "improved"
+    bad = runner.invoke(app, ["run", str(SMALL), "--controller", "better"])
+    assert bad.exit_code == 2 and "--controller must be" in bad.output
+    tcp = runner.invoke(
+        app, ["run", str(SMALL), "--controller", "improved", "--vehicle", "tcp://127.0.0.1:1"]
+    )
+    assert tcp.exit_code == 2 and "runs its own" in tcp.output
