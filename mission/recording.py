@@ -61,6 +61,7 @@ ENTITY_PATHS = {
     "site/vehicle/estimated": "the estimated position, one point per control step",
     "site/vehicle/measured": "the measured (simulated: true) position, one point per step",
     "site/vehicle/footprint": "the vehicle's footprint at the estimated pose",
+    "site/prediction": "with run --predict N: each station's predicted 95 % error ellipse",
     "site/stations": "each station at its measured position, coloured by its error against "
     "the tolerance, with the error vector to the estimate (site/stations/<id>)",
     "signals/tracks/left/order": "left track speed order, m/s",
@@ -78,6 +79,7 @@ ENTITY_PATHS = {
 
 _GREY = (120, 120, 120)
 _WALL = (70, 70, 70)
+_PREDICTED = (150, 60, 200)  # predicted 95 % error ellipses
 _OBSTACLE = (140, 100, 40)
 _ROUTE = (30, 95, 170)
 _SWEPT = (120, 170, 220)
@@ -192,6 +194,22 @@ class Recorder:
         return str(server.uri)
 
     # --- scenery -----------------------------------------------------------------
+
+    def log_prediction(self, ellipses: dict[str, tuple[float, float, float, float, float]]) -> None:
+        """Each station's predicted 95 % error ellipse (``trackpilot predict``), static:
+        centre x, y; semi-axes a, b (m); the major axis's angle (degrees)."""
+        t = np.linspace(0.0, 2 * np.pi, 49)
+        strips = []
+        for cx, cy, a, b, angle in ellipses.values():
+            c, s = math.cos(math.radians(angle)), math.sin(math.radians(angle))
+            x, y = a * np.cos(t), b * np.sin(t)
+            strips.append(np.column_stack([cx + c * x - s * y, cy + s * x + c * y]))
+        if strips:
+            self.rec.log(
+                "site/prediction",
+                rr.LineStrips2D(strips, colors=[_PREDICTED], radii=[0.015], labels=list(ellipses)),
+                static=True,
+            )
 
     def log_site(self, checked: CheckResult) -> None:
         """The plan, logged once as static: boundary, walls, obstacles, route, swept area."""

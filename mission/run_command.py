@@ -125,6 +125,16 @@ def run(
             "--serve", help="Serve the live recording on loopback for a viewer to connect."
         ),
     ] = False,
+    predict: Annotated[
+        int,
+        typer.Option(
+            "--predict",
+            min=0,
+            max=100_000,
+            help="Draw each station's predicted 95 % error ellipse from N simulated "
+            "missions into the recording (trackpilot predict).",
+        ),
+    ] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON.")] = False,
 ) -> None:
     """Carry out a site plan: check it, drive it station by station, report each station."""
@@ -197,6 +207,22 @@ def run(
     if record or view or serve:
         recorder = _recorder(
             run_dir, p, checked, f"{digest}:{seed}:{meta['resumes']}", link, view=view, serve=serve
+        )
+    if recorder is not None and predict:
+        from mission.predict import predict_plan
+
+        nominal = {s.station.id: s.pose_after for s in steps if s.kind == "work"}
+        recorder.log_prediction(
+            {
+                s.id: (
+                    nominal[s.id].x_m + s.mean_error_m[0],
+                    nominal[s.id].y_m + s.mean_error_m[1],
+                    s.a_m,
+                    s.b_m,
+                    s.angle_deg,
+                )
+                for s in predict_plan(p, checked, runs=predict).stations
+            }
         )
     robot = SimulatedRobot(run_dir.robot_journal, frozenset(fail_station or ()))
     stop_requested = {"flag": False}

@@ -109,3 +109,18 @@ def test_run_with_the_improved_controller(tmp_path):
         app, ["run", str(SMALL), "--controller", "improved", "--vehicle", "tcp://127.0.0.1:1"]
     )
     assert tcp.exit_code == 2 and "runs its own" in tcp.output
+
+
+def test_the_recording_draws_the_predicted_ellipses(tmp_path):
+    from rerun.chunk import RrdReader
+
+    out = tmp_path / "rec"
+    result = runner.invoke(app, ["run", str(SMALL), "--predict", "40", "--json", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    reader = RrdReader(out / "recording.rrd")
+    chunks = (
+        reader.stream(store=reader.recordings()[0]).filter(content="/site/prediction").to_chunks()
+    )
+    batch = chunks[0].to_record_batch()
+    strips = batch.column("LineStrips2D:strips").to_pylist()[0]
+    assert len(strips) == 3 and all(len(s) == 49 for s in strips)
