@@ -46,6 +46,7 @@ __all__ = [
 
 SUBSTEPS = 3  # the plant's internal step, dt/3: the statistics match the scalar model's 10 ms
 MAX_STEPS_PER_MOVE = 20_000  # 1000 s: far beyond any line or turn
+REST_BLOCK_SAMPLES = 4_000_000  # gyro samples drawn at once for a station's rest (32 MB)
 
 
 @dataclass(frozen=True, slots=True)
@@ -315,11 +316,22 @@ class _Units:
         right = np.floor(self.wheel_r / self.mpc + self.phase_r) % n
         return left, right
 
+    def _gyro_rate_at_rest(
+        self, lo: int, hi: int, bias: np.ndarray, noise: np.ndarray
+    ) -> np.ndarray:
+        """What units ``lo:hi`` read at rest: bias and noise through the 12-bit A/D."""
+        p = self.profile
+        rate = bias + p.gyro_noise_radps * noise
+        full = p.gyro_full_scale_volts
+        volts = np.clip(rate / self.vtr, -full, full)
+        volts = np.round(volts / p.adc_volts_per_count) * p.adc_volts_per_count
+        gp = self.params.gyro
+        return np.asarray(volts * gp.full_scale_rate_radps / gp.full_scale_volts)
+
     def _gyro_rate(self, omega: np.ndarray, bias: np.ndarray, noise: np.ndarray) -> np.ndarray:
         """What the controller reads: scale, bias, noise, saturation and the 12-bit A/D."""
         p = self.profile
-        scale = self.gyro_scale if np.ndim(bias) == 1 else self.gyro_scale[:, None]
-        rate = (1.0 + scale) * omega + bias + p.gyro_noise_radps * noise
+        rate = (1.0 + self.gyro_scale) * omega + bias + p.gyro_noise_radps * noise
         full = p.gyro_full_scale_volts
         volts = np.clip(rate / self.vtr, -full, full)
         volts = np.round(volts / p.adc_volts_per_count) * p.adc_volts_per_count
@@ -560,20 +572,28 @@ class _Units:
         if walk and before > 0:
             self.bias = self.bias + walk * math.sqrt(before) * self.rng.standard_normal(self.n)
         if window:
-            steps = self.drift[:, None] * period + walk * math.sqrt(period) * (
-                self.rng.standard_normal((self.n, window))
-            )
-            path = self.bias[:, None] + np.cumsum(steps, axis=1)
-            # At rest the gyro sees no rotation: its reading is bias and noise.
-            rates = self._gyro_rate(
-                np.zeros((self.n, 1)), path, self.rng.standard_normal((self.n, window))
-            )
-            self.bias = path[:, -1]
+            # Units in blocks, so that N x window samples never need much memory.
+            total = np.empty(self.n)
+            end_bias = np.empty(self.n)
+            block = max(1, REST_BLOCK_SAMPLES // window)
+            for lo in range(0, self.n, block):
+                hi = min(self.n, lo + block)
+                steps = self.drift[lo:hi, None] * period + walk * math.sqrt(period) * (
+                    self.rng.standard_normal((hi - lo, window))
+                )
+                path = self.bias[lo:hi, None] + np.cumsum(steps, axis=1)
+                # At rest the gyro sees no rotation: its reading is bias and noise.
+                rates = self._gyro_rate_at_rest(
+                    lo, hi, path, self.rng.standard_normal((hi - lo, window))
+                )
+                total[lo:hi] = rates.sum(axis=1)
+                end_bias[lo:hi] = path[:, -1]
+            self.bias = end_bias
             if window == gp.bias_max_samples:  # a full window: older samples have left it
-                self.win_sum = rates.sum(axis=1)
+                self.win_sum = total
                 self.win_count = np.full(self.n, window)
             else:  # the rest continues a stop that already began
-                self.win_sum = self.win_sum + rates.sum(axis=1)
+                self.win_sum = self.win_sum + total
                 self.win_count = self.win_count + window
             self.bias_est = self.win_sum / np.maximum(self.win_count, 1)
         self.rest_periods = self.rest_periods + periods
