@@ -5,13 +5,15 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
 
-from mission.plan import PlanFileError, load_plan
+from mission.plan import Plan, PlanFileError, parse_plan
 from mission.plan.source import read_text
 from mission.planner.field import PlannerParams
 
@@ -71,13 +73,13 @@ Resolution = Annotated[
 ]
 
 
-def _load(path: Path):  # type: ignore[no-untyped-def]
+def _load(path: Path) -> tuple[Plan, str]:
     try:
-        loaded = load_plan(path)
         source = read_text(path)
     except PlanFileError as exc:
         _err.print(f"error: {exc}", markup=False, highlight=False)
         raise typer.Exit(2) from None
+    loaded = parse_plan(source)
     if loaded.plan is None:
         for f in loaded.findings:
             _err.print(f.format(str(path)), markup=False, highlight=False)
@@ -146,6 +148,47 @@ def _print(outcome: Outcome, out: Path, source: Path, seconds: float, as_json: b
     )
 
 
+def _options(
+    turn_weight: float | None,
+    reversal_weight: float | None,
+    clearance_weight: float | None,
+    resolution: float | None,
+) -> PlannerParams:
+    """The planner's parameters with the options a user gave."""
+    changes = {
+        "turn_weight_m": turn_weight,
+        "reversal_weight_m": reversal_weight,
+        "clearance_weight": clearance_weight,
+        "resolution_m": resolution,
+    }
+    return replace(_DEFAULTS, **{k: v for k, v in changes.items() if v is not None})
+
+
+def _carry_out(
+    path: Path,
+    output: Path,
+    planning: Callable[[Plan, str, PlannerParams], Outcome],
+    params: PlannerParams,
+    as_json: bool,
+    *,
+    show_order: bool = False,
+) -> None:
+    """Load, plan, write and report; a plan that cannot be made valid exits 1."""
+    from mission.planner.planner import PlanningError
+
+    p, source = _load(path)
+    began = time.perf_counter()
+    try:
+        outcome = planning(p, source, params)
+    except PlanningError as exc:
+        _err.print(f"{path}: error: {exc}", markup=False, highlight=False)
+        raise typer.Exit(1) from None
+    _write(output, outcome.text)
+    if show_order and not as_json:
+        _out.print(f"order: {' -> '.join(outcome.order)}", markup=False, highlight=False)
+    _print(outcome, output, path, time.perf_counter() - began, as_json)
+
+
 def optimise(
     plan: Annotated[Path, typer.Argument(help="The site plan (YAML).", show_default=False)],
     output: Output,
@@ -159,24 +202,15 @@ def optimise(
     as_json: AsJson = False,
 ) -> None:
     """Remove collisions and raise clearance; start, stations and their order are kept."""
-    from mission.planner.planner import PlanningError, optimise_plan, with_params
+    from mission.planner.planner import optimise_plan
 
-    p, source = _load(plan)
-    params = with_params(
-        _DEFAULTS,
-        turn_weight_m=turn_weight,
-        reversal_weight_m=reversal_weight,
-        clearance_weight=clearance_weight,
-        resolution_m=resolution,
+    _carry_out(
+        plan,
+        output,
+        lambda p, source, params: optimise_plan(p, source, fewer_turns=fewer_turns, params=params),
+        _options(turn_weight, reversal_weight, clearance_weight, resolution),
+        as_json,
     )
-    began = time.perf_counter()
-    try:
-        outcome = optimise_plan(p, source, fewer_turns=fewer_turns, params=params)
-    except PlanningError as exc:
-        _err.print(f"{plan}: error: {exc}", markup=False, highlight=False)
-        raise typer.Exit(1) from None
-    _write(output, outcome.text)
-    _print(outcome, output, plan, time.perf_counter() - began, as_json)
 
 
 def route(
@@ -200,26 +234,16 @@ def route(
     as_json: AsJson = False,
 ) -> None:
     """Route lines and 90° turns through stations given by coordinates."""
-    from mission.planner.planner import PlanningError, route_plan, with_params
+    from mission.planner.planner import route_plan
 
     if order not in ("given", "best"):
         _err.print(f"error: --order must be 'given' or 'best', not {order!r}", markup=False)
         raise typer.Exit(2)
-    p, source = _load(site)
-    params = with_params(
-        _DEFAULTS,
-        turn_weight_m=turn_weight,
-        reversal_weight_m=reversal_weight,
-        clearance_weight=clearance_weight,
-        resolution_m=resolution,
+    _carry_out(
+        site,
+        output,
+        lambda p, source, params: route_plan(p, source, order=order, params=params),
+        _options(turn_weight, reversal_weight, clearance_weight, resolution),
+        as_json,
+        show_order=True,
     )
-    began = time.perf_counter()
-    try:
-        outcome = route_plan(p, source, order=order, params=params)
-    except PlanningError as exc:
-        _err.print(f"{site}: error: {exc}", markup=False, highlight=False)
-        raise typer.Exit(1) from None
-    _write(output, outcome.text)
-    if not as_json:
-        _out.print(f"order: {' -> '.join(outcome.order)}", markup=False, highlight=False)
-    _print(outcome, output, site, time.perf_counter() - began, as_json)

@@ -60,13 +60,6 @@ class PlannerParams:
     max_cells: int = 4_000_000  # a 200 m x 200 m floor at 0.1 m
 
 
-@dataclass(frozen=True, slots=True)
-class _Shape:
-    """One of the vehicle's shapes on the grid: where it fits and its clearance field."""
-
-    clearance_m: np.ndarray  # (ny, nx) float32: how far the shape can move before touching
-
-
 class SiteField:
     """Grid, occupancy and clearance fields of one site for one vehicle."""
 
@@ -103,7 +96,7 @@ class SiteField:
         shapely.prepare(inner)
         occupied = shapely.contains_xy(blocked, gx, gy) | ~shapely.contains_xy(inner, gx, gy)
         self.occupied = np.asarray(occupied, dtype=bool)
-        self._turns: dict[tuple[int, int, float], _Shape] = {}
+        self._turns: dict[tuple[int, int, float], np.ndarray] = {}
 
     # --- coordinates ---------------------------------------------------------------
 
@@ -172,11 +165,9 @@ class SiteField:
     def turn_clearance_m(self, heading: int, direction: int, radius_m: float) -> np.ndarray:
         """Clearance of the area swept by a turn, indexed by the point where it starts."""
         key = (heading, direction, round(radius_m, 6))
-        shape = self._turns.get(key)
-        if shape is None:
-            shape = _Shape(self._distance(self._turn_hits(heading, direction, radius_m)))
-            self._turns[key] = shape
-        return shape.clearance_m
+        if key not in self._turns:
+            self._turns[key] = self._distance(self._turn_hits(heading, direction, radius_m))
+        return self._turns[key]
 
     def _turn_hits(self, heading: int, direction: int, radius_m: float) -> np.ndarray:
         r = self.params.resolution_m

@@ -96,10 +96,6 @@ class Leg:
         rank = int(np.sum(s > 1e-9))
         return vt[rank:].T
 
-    @property
-    def line_count(self) -> int:
-        return int(np.sum(np.abs(self.lengths_m) >= MIN_LINE_M))
-
     def length_m(self) -> float:
         """Lines plus turns (a quarter circle at each turn's radius)."""
         turns = sum(r * math.pi / 2 for r, d in zip(self.radii_m, self.turns, strict=True) if d)

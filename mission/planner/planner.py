@@ -12,7 +12,6 @@ again with more margin than the grid's error, and what cannot be fixed is said.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -240,20 +239,16 @@ def _assemble(
     return text, loaded.plan, checked.findings, checked, owner
 
 
-def _faulty_legs(text: str, findings: list[Finding], owner: list[int]) -> set[int]:
-    """Legs that the exact check faults (findings on route lines map to their leg)."""
+def _faults_by_leg(text: str, findings: list[Finding], owner: list[int]) -> dict[int, list[str]]:
+    """The exact check's errors by leg (-1: not on a route line, nothing to re-plan)."""
     lines = text.splitlines()
     route_line = next(i for i, line in enumerate(lines) if line.startswith("route:")) + 1
-    bad: set[int] = set()
+    faults: dict[int, list[str]] = {}
     for f in findings:
-        if f.severity != "error":
-            continue
-        k = f.line - route_line - 1
-        if 0 <= k < len(owner):
-            bad.add(owner[k])
-        else:
-            bad.add(-1)  # not the route's fault: nothing the planner can do
-    return bad
+        if f.severity == "error":
+            k = f.line - route_line - 1
+            faults.setdefault(owner[k] if 0 <= k < len(owner) else -1, []).append(f.message)
+    return faults
 
 
 def _finish(
@@ -262,53 +257,45 @@ def _finish(
     key: str,
     legs: list[LegPlan],
     comment: str,
-    replan: Callable[[int, float], LegPlan | str],
+    action: str,
 ) -> tuple[str, Plan, CheckResult]:
-    """Assemble, check exactly, and plan faulted legs again with more margin.
+    """Assemble, check exactly, and search faulted legs again with more margin.
 
-    A leg keeps the heading it arrived with, so that the legs after it still start
-    where they were planned from.
+    A leg searched again keeps its start and the heading it arrived with, so that
+    the legs after it still start where they were planned from.
     """
     r = planner.params.resolution_m
     extra = [0.0] * len(legs)
     for attempt in range(RETRIES + 1):
         text, plan, findings, checked, owner = _assemble(source, key, legs, comment)
-        bad = _faulty_legs(text, findings, owner)
-        if not bad and plan is not None and checked is not None:
+        faults = _faults_by_leg(text, findings, owner)
+        if not faults and plan is not None and checked is not None:
             return text, plan, checked
-        errors = [f for f in findings if f.severity == "error"]
-        if -1 in bad or attempt == RETRIES:
-            shown = "\n".join(f"  {f.format('plan')}" for f in errors)
+        if -1 in faults or attempt == RETRIES:
+            shown = "\n".join(f"  {f.format('plan')}" for f in findings if f.severity == "error")
             raise PlanningError(f"the planned route still fails the check:\n{shown}")
-        for k in sorted(bad):
+        for k, messages in sorted(faults.items()):
             extra[k] += r / 2
-            again = replan(k, extra[k])
+            leg, target = legs[k].leg, legs[k].target
+            again = planner.search(
+                leg.start_xy,
+                leg.start_heading,
+                replace(target, headings=(leg.end_heading,)),
+                _last_direction(legs, k),
+                extra[k],
+            )
             if isinstance(again, str):
-                route_line = text.splitlines().index("route:") + 1
-                why = "; ".join(
-                    f.message
-                    for f in errors
-                    if owner[f.line - route_line - 1 : f.line - route_line]
-                    and owner[f.line - route_line - 1] == k
-                )
                 raise PlanningError(
-                    f"{legs[k].target.name}: the way the grid found comes too close to "
-                    f"something ({why}), and with {extra[k]:.2f} m more margin {again}; "
+                    f"{target.name}: the way the grid found comes too close to something "
+                    f"({'; '.join(messages)}), and with {extra[k]:.2f} m more margin {again}; "
                     "a finer --resolution may find a way"
                 )
-            legs[k] = again
+            legs[k] = LegPlan(again, target, action)
     raise AssertionError("unreachable")
 
 
-def _leg_start(legs: list[LegPlan], k: int, field: SiteField, start: tuple[float, float, int]):
-    if k == 0:
-        return (start[0], start[1]), start[2]
-    prev = legs[k - 1]
-    end = prev.leg.end_xy(field)
-    return (float(end[0]), float(end[1])), prev.leg.end_heading
-
-
 def _last_direction(legs: list[LegPlan], k: int) -> float:
+    """The driving direction the vehicle has when leg ``k`` begins."""
     direction = 0.0
     for lp in legs[:k]:
         _, direction = count_reversals(lp.leg, direction)
@@ -401,27 +388,20 @@ def route_plan(
             pos, heading = (float(end[0]), float(end[1])), leg.end_heading
         return legs, total
 
+    # The better of the orders that can be routed; if none can, the given order's reason.
     results = []
+    failures = []
     for targets in orders:
         try:
             results.append(plan_order(targets))
-        except PlanningError:
-            if targets is given and len(orders) == 1:
-                raise
-            if targets is given:
-                continue
+        except PlanningError as exc:
+            failures.append(exc)
     if not results:
-        plan_order(given)  # raises with the reason
+        raise failures[0]
     legs, _ = min(results, key=lambda lt: lt[1])
 
-    def replan(k: int, extra: float) -> LegPlan | str:
-        pos, heading = _leg_start(legs, k, planner.field, start)
-        target = replace(legs[k].target, headings=(legs[k].leg.end_heading,))
-        found = planner.search(pos, heading, target, _last_direction(legs, k), extra)
-        return found if isinstance(found, str) else LegPlan(found, legs[k].target, "routed")
-
     comment = "route: made by `trackpilot plan route` (lines and 90° turns between the stations)"
-    text, new_plan, checked = _finish(planner, source, "stations", legs, comment, replan)
+    text, new_plan, checked = _finish(planner, source, "stations", legs, comment, "routed")
     return Outcome(
         text,
         new_plan,
@@ -531,16 +511,8 @@ def optimise_plan(
         _, direction = count_reversals(chosen, direction)
         legs.append(LegPlan(chosen, target, action))
 
-    start = (plan.start.x_m, plan.start.y_m, heading_index(plan.start.heading_rad))
-
-    def replan(k: int, extra: float) -> LegPlan | str:
-        pos, heading = _leg_start(legs, k, f, start)
-        target = replace(legs[k].target, headings=(legs[k].leg.end_heading,))
-        found = planner.search(pos, heading, target, _last_direction(legs, k), extra)
-        return found if isinstance(found, str) else LegPlan(found, legs[k].target, "re-routed")
-
     comment = "route: improved by `trackpilot plan optimise` (stations and their order kept)"
-    text, new_plan, checked = _finish(planner, source, "route", legs, comment, replan)
+    text, new_plan, checked = _finish(planner, source, "route", legs, comment, "re-routed")
     return Outcome(
         text,
         new_plan,
@@ -550,8 +522,3 @@ def optimise_plan(
         after=route_stats(new_plan, checked),
         order=[s.id for s in plan.stations],
     )
-
-
-def with_params(params: PlannerParams, **changes: float) -> PlannerParams:
-    """``params`` with the options a user gave (``None`` left as they are)."""
-    return replace(params, **{k: v for k, v in changes.items() if v is not None})

@@ -42,23 +42,26 @@ class LegCost:
         self.counts = np.maximum(2, np.ceil(np.abs(leg.lengths_m) / r).astype(int) + 1)
         self.t = np.concatenate([np.linspace(0.0, 1.0, c) for c in self.counts])
         self.owner = np.repeat(np.arange(len(self.counts)), self.counts)
-        along_x, along_y = f.line_clearance_m
-        self.line_fields = np.stack([along_x, along_y])
+        self.line_fields = f.line_clearance_m  # along x, along y
         self.line_field_of = np.array([h % 2 for h in leg.headings])[self.owner]
         hs = leg.headings
         self.turn_fields = [
             (i, f.turn_clearance_m(hs[i], d, leg.radii_m[i])) for i, d in enumerate(leg.turns) if d
         ]
 
-    def _potential(self, clearance: np.ndarray, spacing: np.ndarray) -> np.ndarray:
-        p = self.params
-        target = self.need_m + p.clearance_target_m
-        short = np.maximum(target - clearance, 0.0)
+    def _potential(
+        self, clearance: np.ndarray, spacing: np.ndarray, *, wall_only: bool
+    ) -> np.ndarray:
         below = np.maximum(self.need_m - clearance, 0.0)
+        if wall_only:
+            return below * spacing
+        p = self.params
+        short = np.maximum(self.need_m + p.clearance_target_m - clearance, 0.0)
         return (p.clearance_weight * short**2 + WALL_WEIGHT * below) * spacing
 
-    def __call__(self, lengths: np.ndarray) -> np.ndarray:
-        """Cost of each row of ``lengths`` (b, n)."""
+    def __call__(self, lengths: np.ndarray, *, wall_only: bool = False) -> np.ndarray:
+        """Cost of each row of ``lengths`` (b, n); ``wall_only``: only the metres of leg
+        times metres below the required clearance, without weights or length."""
         b, n = lengths.shape
         steps = lengths[:, :, None] * self.units[None]  # (b, n, 2)
         turn = np.zeros((n, 2))
@@ -77,21 +80,19 @@ class LegCost:
                 clear[sel] = self.field.sample(self.line_fields[o], flat[sel])
         clear = clear.reshape(b, -1)
         spacing = (np.abs(lengths) / (self.counts - 1)[None])[:, self.owner]
-        cost = self._potential(clear, np.maximum(spacing, 1e-3)).sum(axis=1)
+        cost = self._potential(clear, np.maximum(spacing, 1e-3), wall_only=wall_only).sum(axis=1)
         ends = starts + steps  # (b, n, 2): end of line i = start of turn i
         for i, tf in self.turn_fields:
             c = self.field.sample(tf, ends[:, i])
-            cost += self._potential(c, np.full(b, self.leg.radii_m[i] * np.pi / 2))
+            arc = np.full(b, self.leg.radii_m[i] * np.pi / 2)
+            cost += self._potential(c, arc, wall_only=wall_only)
+        if wall_only:
+            return cost
         return cost + self.params.length_weight * np.abs(lengths).sum(axis=1)
 
     def clearance_short_m(self, lengths: np.ndarray) -> float:
         """How far below the requirement the leg comes anywhere (0: it keeps clear)."""
-        saved = self.params
-        self.params = replace(saved, clearance_weight=0.0, length_weight=0.0)
-        try:
-            return float(self(lengths[None])[0]) / WALL_WEIGHT
-        finally:
-            self.params = saved
+        return float(self(lengths[None], wall_only=True)[0])
 
 
 def relax_leg(

@@ -46,12 +46,13 @@ class Masks:
         along_x, along_y = field.line_clearance_m
         self.line_free = (along_x >= need_m, along_y >= need_m)
         self.runs = (_runs(self.line_free[0], 1), _runs(self.line_free[1], 0))
+        self._run_count = tuple(int(ids.max()) for ids in self.runs)
         # Grid points of each run, for the walk back: sorted by run, with offsets.
         self._run_index: list[tuple[np.ndarray, np.ndarray]] = []
-        for ids in self.runs:
+        for ids, count in zip(self.runs, self._run_count, strict=True):
             flat = ids.ravel()
             order = np.argsort(flat, kind="stable")
-            bounds = np.searchsorted(flat[order], np.arange(int(flat.max()) + 2))
+            bounds = np.searchsorted(flat[order], np.arange(count + 2))
             self._run_index.append((order, bounds))
         self.turn_free: dict[tuple[int, int], np.ndarray] = {}
         self.turn_cells: dict[tuple[int, int], tuple[int, int]] = {}
@@ -72,7 +73,7 @@ class Masks:
     def slide(self, arrivals: np.ndarray, heading: int) -> np.ndarray:
         """Every point one line away from ``arrivals`` along ``heading``'s axis."""
         ids = self.runs[heading % 2]
-        hit = np.zeros(int(ids.max()) + 1, dtype=bool)
+        hit = np.zeros(self._run_count[heading % 2] + 1, dtype=bool)
         hit[ids[arrivals]] = True
         hit[0] = False
         return hit[ids]
