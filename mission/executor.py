@@ -200,14 +200,8 @@ class Executor:
                 self.boundary_hook(index)
             step = self.steps[index]
             if self.should_stop():
-                self._checkpoint(index, results, started_s)
-                return self._report(
-                    results,
-                    started_s,
-                    False,
-                    ExitCode.INTERRUPTED,
-                    f"stopped by the operator before step {index}",
-                    index,
+                return self._interrupted(
+                    index, results, started_s, f"stopped by the operator before step {index}"
                 )
             self._log("step_start", step=index, kind=step.kind, what=step.describe())
             if step.kind == "work":
@@ -228,14 +222,11 @@ class Executor:
             self._log("step_end", step=index, outcome=outcome.kind, detail=outcome.detail)
             if outcome.kind == "stopped":
                 # Ctrl-C mid-move: the vehicle ramped to a stop; resume finishes the step.
-                self._checkpoint(index, results, started_s)
-                return self._report(
+                return self._interrupted(
+                    index,
                     results,
                     started_s,
-                    False,
-                    ExitCode.INTERRUPTED,
                     f"stopped by the operator during step {index} ({step.describe()})",
-                    index,
                 )
             if outcome.kind != "done":
                 return self._stopped(outcome, index, results, started_s)
@@ -246,6 +237,13 @@ class Executor:
         report = self._report(results, started_s, True, ExitCode.COMPLETED, "", index)
         self._log("mission_end", completed=True)
         return report
+
+    def _interrupted(
+        self, index: int, results: dict[str, StationResult], started_s: float, why: str
+    ) -> MissionReport:
+        """Ctrl-C: checkpoint at step ``index`` (resume carries it out) and report."""
+        self._checkpoint(index, results, started_s)
+        return self._report(results, started_s, False, ExitCode.INTERRUPTED, why, index)
 
     # --- steps ---------------------------------------------------------------
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich import box
@@ -32,7 +32,14 @@ _out = Console(soft_wrap=True)
 PlanArg = Annotated[Path, typer.Argument(help="The site plan (YAML).", show_default=False)]
 
 
-def load_and_check(path: Path) -> tuple[LoadResult, CheckResult | None]:
+def predict_option(help_text: str) -> Any:
+    """``--predict N``: how many simulated missions a command predicts from (0: none)."""
+    return typer.Option("--predict", min=0, max=100_000, help=help_text)
+
+
+def load_and_check(
+    path: Path, *, desk_accuracy: bool = True
+) -> tuple[LoadResult, CheckResult | None]:
     """Load and check a plan; a file that cannot be read exits 2 with one line."""
     try:
         loaded = load_plan(path)
@@ -41,7 +48,7 @@ def load_and_check(path: Path) -> tuple[LoadResult, CheckResult | None]:
         raise typer.Exit(2) from None
     if loaded.plan is None:
         return loaded, None
-    return loaded, check_plan(loaded.plan)
+    return loaded, check_plan(loaded.plan, desk_accuracy=desk_accuracy)
 
 
 def validate(
@@ -49,17 +56,14 @@ def validate(
     as_json: Annotated[bool, typer.Option("--json", help="Print the findings as JSON.")] = False,
     predict: Annotated[
         int,
-        typer.Option(
-            "--predict",
-            min=0,
-            max=100_000,
-            help="Warn from N simulated missions (trackpilot predict) in place of the "
-            "desk estimate of each station's accuracy; 0: the desk estimate.",
+        predict_option(
+            "Warn from N simulated missions (trackpilot predict) in place of the "
+            "desk estimate of each station's accuracy; 0: the desk estimate."
         ),
     ] = 0,
 ) -> None:
     """Check a site plan: every error and warning at file:line:column, then a summary."""
-    loaded, checked = load_and_check(plan)
+    loaded, checked = load_and_check(plan, desk_accuracy=not predict)
     if predict and checked is not None and loaded.plan is not None and checked.valid:
         _use_prediction(loaded.plan, checked, predict)
     findings = checked.findings if checked is not None else loaded.findings
@@ -106,12 +110,7 @@ def show(
     ] = None,
     predict: Annotated[
         int,
-        typer.Option(
-            "--predict",
-            min=0,
-            max=100_000,
-            help="Draw each station's 95 % error ellipse from N simulated missions.",
-        ),
+        predict_option("Draw each station's 95 % error ellipse from N simulated missions."),
     ] = 0,
 ) -> None:
     """The plan's movement commands with nominal poses and clearances; --svg draws it."""
@@ -157,18 +156,8 @@ def show(
             if predict and checked.valid:
                 from mission.predict import predict_plan
 
-                nominal = {s.station.id: s.pose_after for s in steps if s.kind == "work"}
                 stations = predict_plan(p, checked, runs=predict).stations
-                ellipses = {
-                    s.id: (
-                        nominal[s.id].x_m + s.mean_error_m[0],
-                        nominal[s.id].y_m + s.mean_error_m[1],
-                        s.a_m,
-                        s.b_m,
-                        s.angle_deg,
-                    )
-                    for s in stations
-                }
+                ellipses = {s.id: s.ellipse() for s in stations}
                 # The stations' colours then say what the prediction says.
                 checked.predicted_error_m.update({s.id: s.p95_error_m for s in stations})
             svg.write_text(render_svg(p, checked, ellipses=ellipses), encoding="utf-8")
@@ -181,12 +170,11 @@ def show(
 
 
 def _use_prediction(p: Plan, checked: CheckResult, runs: int) -> None:
-    """Replace the desk estimate's accuracy warnings by the Monte Carlo prediction's."""
+    """The stations' accuracy warnings from the Monte Carlo prediction (the check was
+    made without the desk estimate's)."""
     from mission.predict import predict_plan
 
     prediction = predict_plan(p, checked, runs=runs)
-    desk = "may miss its ±"
-    checked.findings = [f for f in checked.findings if desk not in f.message]
     marks = {s.id: s.mark for s in p.stations}
     for s in prediction.stations:
         checked.predicted_error_m[s.id] = s.p95_error_m

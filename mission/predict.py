@@ -21,6 +21,7 @@ import numpy as np
 from mission.plan.check import CheckResult
 from mission.plan.compile import compile_plan
 from mission.plan.model import Plan
+from vehicle.commands import Turn
 from vehicle.params import ControllerParams
 from vehicle.sim.batch import (
     BatchLine,
@@ -40,6 +41,7 @@ CHI2_2DOF_95 = 5.991  # the 95 % quantile of χ² with two degrees of freedom
 @dataclass(frozen=True)
 class StationPrediction:
     id: str
+    planned_xy: tuple[float, float]
     p95_error_m: float
     mean_error_m: tuple[float, float]
     a_m: float
@@ -47,6 +49,17 @@ class StationPrediction:
     angle_deg: float
     p_within_tolerance: float
     errors_m: np.ndarray  # (N, 2): true minus planned position
+
+    def ellipse(self) -> tuple[float, float, float, float, float]:
+        """For drawing: centre x, y (the planned position plus the mean error); a, b;
+        the major axis's angle in degrees."""
+        return (
+            self.planned_xy[0] + self.mean_error_m[0],
+            self.planned_xy[1] + self.mean_error_m[1],
+            self.a_m,
+            self.b_m,
+            self.angle_deg,
+        )
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -90,10 +103,10 @@ def mission_ops(
         pose = step.pose_after
         if step.kind == "line":
             ops.append(BatchLine((pose.x_m, pose.y_m), pose.heading_rad))
-        elif step.kind == "turn":
-            item = step.item
-            radius = getattr(item, "radius_m", None) or plan.vehicle.turn_radius_m
-            ops.append(BatchTurn(getattr(item, "angle_rad", math.pi / 2), radius))
+        elif isinstance(step.command, Turn):
+            # The compiled command carries the angle and the radius (the plan's or the
+            # vehicle's), as the executor sends it.
+            ops.append(BatchTurn(step.command.angle_rad, step.command.radius_m))
         elif step.kind == "work" and step.station is not None:
             sid = step.station.id
             nominal.setdefault(sid, (pose.x_m, pose.y_m))
@@ -149,6 +162,7 @@ def predict_plan(
         stations.append(
             StationPrediction(
                 id=sid,
+                planned_xy=(nx, ny),
                 p95_error_m=float(np.quantile(radial, 0.95)),
                 mean_error_m=(float(errors[:, 0].mean()), float(errors[:, 1].mean())),
                 a_m=a,

@@ -19,7 +19,7 @@ from mission.executor import Executor, ExitCode, MissionReport, StationResult
 from mission.links import InProcessLink, LinkStatus, VehicleLink
 from mission.plan import check_plan, compile_plan
 from mission.plan.compile import Step
-from mission.plan_commands import load_and_check
+from mission.plan_commands import load_and_check, predict_option
 from mission.robot import SimulatedRobot
 from mission.runfiles import RunDir, plan_hash
 from vehicle import Controller, Pose, SetPose
@@ -127,12 +127,9 @@ def run(
     ] = False,
     predict: Annotated[
         int,
-        typer.Option(
-            "--predict",
-            min=0,
-            max=100_000,
-            help="Draw each station's predicted 95 % error ellipse from N simulated "
-            "missions into the recording (trackpilot predict).",
+        predict_option(
+            "Draw each station's predicted 95 % error ellipse from N simulated "
+            "missions into the recording (trackpilot predict)."
         ),
     ] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON.")] = False,
@@ -211,18 +208,8 @@ def run(
     if recorder is not None and predict:
         from mission.predict import predict_plan
 
-        nominal = {s.station.id: s.pose_after for s in steps if s.kind == "work"}
         recorder.log_prediction(
-            {
-                s.id: (
-                    nominal[s.id].x_m + s.mean_error_m[0],
-                    nominal[s.id].y_m + s.mean_error_m[1],
-                    s.a_m,
-                    s.b_m,
-                    s.angle_deg,
-                )
-                for s in predict_plan(p, checked, runs=predict).stations
-            }
+            {s.id: s.ellipse() for s in predict_plan(p, checked, runs=predict).stations}
         )
     robot = SimulatedRobot(run_dir.robot_journal, frozenset(fail_station or ()))
     stop_requested = {"flag": False}

@@ -17,7 +17,13 @@ from vehicle.commands import Command
 from vehicle.controller import EventKind
 from vehicle.params import ControllerParams, improved_params
 from vehicle.sim import IdealVehicle, TruePose, ideal_params, run_commands
-from vehicle.sim.experiments import PAPER_RESULTS, child_seed, paper_table, umbmark
+from vehicle.sim.experiments import (
+    PAPER_RESULTS,
+    ExperimentSummary,
+    child_seed,
+    paper_table,
+    umbmark,
+)
 from vehicle.sim.model import PhysicalVehicle
 from vehicle.sim.profile import paper_profile
 
@@ -145,7 +151,7 @@ def paper(
         _paper_table(table, seed, name)
 
 
-def _paper_table(table: list, seed: int, controller: str) -> None:  # type: ignore[type-arg]
+def _paper_table(table: list[ExperimentSummary], seed: int, controller: str) -> None:
     out = Table(
         title=f"The paper's experiments, profile 'paper', {controller} controller, seed {seed}",
         box=box.SIMPLE_HEAD,

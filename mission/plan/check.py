@@ -171,9 +171,14 @@ def _overlap_text(hull: shapely.Geometry, thing: shapely.Geometry) -> str:
 
 
 def check_plan(
-    plan: Plan, params: ControllerParams | None = None, estimate: EstimateParams | None = None
+    plan: Plan,
+    params: ControllerParams | None = None,
+    estimate: EstimateParams | None = None,
+    *,
+    desk_accuracy: bool = True,
 ) -> CheckResult:
-    """Check a loaded plan; findings are sorted by line."""
+    """Check a loaded plan; findings are sorted by line. ``desk_accuracy`` False leaves
+    the stations' accuracy warnings to the caller (``trackpilot validate --predict``)."""
     params = params or ControllerParams()
     estimate = estimate or EstimateParams()
     findings: list[Finding] = []
@@ -299,7 +304,7 @@ def check_plan(
 
     findings += _station_findings(plan, items)
     predicted = _accuracy_budget(plan, estimate)
-    findings += _warnings(plan, predicted, estimate)
+    findings += _warnings(plan, predicted if desk_accuracy else {}, estimate)
 
     item_clearance: list[float | None] = []
     for i in range(len(items)):

@@ -316,12 +316,10 @@ class _Units:
         right = np.floor(self.wheel_r / self.mpc + self.phase_r) % n
         return left, right
 
-    def _gyro_rate_at_rest(
-        self, lo: int, hi: int, bias: np.ndarray, noise: np.ndarray
-    ) -> np.ndarray:
-        """What units ``lo:hi`` read at rest: bias and noise through the 12-bit A/D."""
+    def _read_gyro(self, rate: np.ndarray) -> np.ndarray:
+        """What the controller reads of a gyro signal ``rate`` (any shape): the
+        saturation and the 12-bit A/D, in rad/s."""
         p = self.profile
-        rate = bias + p.gyro_noise_radps * noise
         full = p.gyro_full_scale_volts
         volts = np.clip(rate / self.vtr, -full, full)
         volts = np.round(volts / p.adc_volts_per_count) * p.adc_volts_per_count
@@ -329,14 +327,9 @@ class _Units:
         return np.asarray(volts * gp.full_scale_rate_radps / gp.full_scale_volts)
 
     def _gyro_rate(self, omega: np.ndarray, bias: np.ndarray, noise: np.ndarray) -> np.ndarray:
-        """What the controller reads: scale, bias, noise, saturation and the 12-bit A/D."""
-        p = self.profile
-        rate = (1.0 + self.gyro_scale) * omega + bias + p.gyro_noise_radps * noise
-        full = p.gyro_full_scale_volts
-        volts = np.clip(rate / self.vtr, -full, full)
-        volts = np.round(volts / p.adc_volts_per_count) * p.adc_volts_per_count
-        gp = self.params.gyro
-        return np.asarray(volts * gp.full_scale_rate_radps / gp.full_scale_volts)
+        """The reading while moving: scale error, bias and noise on the true rate."""
+        noise_radps = self.profile.gyro_noise_radps
+        return self._read_gyro((1.0 + self.gyro_scale) * omega + bias + noise_radps * noise)
 
     # --- the controller ----------------------------------------------------------------
 
@@ -583,8 +576,8 @@ class _Units:
                 )
                 path = self.bias[lo:hi, None] + np.cumsum(steps, axis=1)
                 # At rest the gyro sees no rotation: its reading is bias and noise.
-                rates = self._gyro_rate_at_rest(
-                    lo, hi, path, self.rng.standard_normal((hi - lo, window))
+                rates = self._read_gyro(
+                    path + p.gyro_noise_radps * self.rng.standard_normal((hi - lo, window))
                 )
                 total[lo:hi] = rates.sum(axis=1)
                 end_bias[lo:hi] = path[:, -1]
