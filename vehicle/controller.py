@@ -241,7 +241,9 @@ class Controller:
         self._takeup_seen = 0
         self._awaiting_bias = True  # the pivot is seen against a fresh gyro bias
 
-    def _step_takeup(self, left_mps: float, right_mps: float, rate_radps: float) -> None:
+    def _step_takeup(
+        self, left_mps: float, right_mps: float, rate_radps: float, dt_s: float
+    ) -> None:
         """Creep one track until the vehicle pivots on it, stop, and go on to the next."""
         p = self.params
         imp = p.improved
@@ -249,7 +251,7 @@ class Controller:
         if not self._takeup_settling:
             speed = self._takeup_dir * imp.takeup_speed_mps
             self._orders = TrackOrders(speed, 0.0) if track == 0 else TrackOrders(0.0, speed)
-            self._takeup_travel_m += abs(left_mps if track == 0 else right_mps) * p.nominal_period_s
+            self._takeup_travel_m += abs(left_mps if track == 0 else right_mps) * dt_s
             self._takeup_seen = (
                 self._takeup_seen + 1 if abs(rate_radps) > imp.takeup_pivot_radps else 0
             )
@@ -262,7 +264,7 @@ class Controller:
                 self._still_s = 0.0
             return
         still = abs(left_mps) < p.stopped_speed_mps and abs(right_mps) < p.stopped_speed_mps
-        self._still_s = self._still_s + p.nominal_period_s if still else 0.0
+        self._still_s = self._still_s + dt_s if still else 0.0
         if self._still_s < p.stopped_hold_s:
             return
         (self._slack_left if track == 0 else self._slack_right).engage(self._takeup_dir)
@@ -467,7 +469,7 @@ class Controller:
                 self._estimator.begin_curve()
                 move.restart_from(self._estimator.heading_unwrapped_rad)
         if self._takeup:
-            self._step_takeup(left_mps, right_mps, rate_radps)
+            self._step_takeup(left_mps, right_mps, rate_radps, dt_s)
             if self._takeup:
                 return
             if isinstance(move, CurveMove):
