@@ -3,8 +3,9 @@
 For each plan: ``trackpilot predict`` over seeds 1..N (the units of those runs), and
 ``trackpilot run --seed k`` for k = 1..N in subprocesses (the full mission: executor,
 runtime, scalar controller core and physical vehicle). For every station the p95
-of the true position's distance from the planned one, predicted and measured, and
-their ratio. Prints JSON. Goal (issue 8): every ratio within 0.8-1.2.
+of its error (the true position against the estimated one, the run report's
+``error_m``), predicted and measured, and their ratio. Prints JSON. Goal (issue 8):
+every ratio within 0.8-1.2.
 
     python benchmarks/predict_agreement.py [--seeds 100] [--jobs 2] [PLAN ...]
 """
@@ -14,7 +15,6 @@ from __future__ import annotations
 import argparse
 import concurrent.futures as cf
 import json
-import math
 import subprocess
 import sys
 import tempfile
@@ -48,10 +48,7 @@ def agreement(path: Path, seeds: int, jobs: int) -> dict:
     measured: dict[str, list[float]] = {sid: [] for sid in nominal}
     for report in reports:
         for st in report["stations"]:
-            n = nominal[st["id"]]
-            measured[st["id"]].append(
-                math.hypot(st["measured"]["x_m"] - n.x_m, st["measured"]["y_m"] - n.y_m)
-            )
+            measured[st["id"]].append(st["error_m"])
     rows = []
     for s in prediction.stations:
         m95 = float(np.quantile(measured[s.id], 0.95))

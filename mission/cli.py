@@ -7,6 +7,7 @@ import sys
 import typer
 
 from mission import (
+    calibrate_command,
     plan_commands,
     planner_commands,
     predict_command,
@@ -27,6 +28,7 @@ app.command("run")(run_command.run)
 app.command("replay")(replay_command.replay)
 app.command("validate")(plan_commands.validate)
 app.command("predict")(predict_command.predict)
+app.command("calibrate")(calibrate_command.calibrate)
 plan_commands.app.command("optimise")(planner_commands.optimise)
 plan_commands.app.command("route")(planner_commands.route)
 app.add_typer(plan_commands.app, name="plan")

@@ -9,6 +9,10 @@ neither repeating nor skipping a station.
 Lines are sent as the distance from the vehicle's estimate to the step's nominal
 end, along the step's heading: the vehicle's own along-track stop error does not
 accumulate from line to line, and an interrupted line resumes with what is left.
+With ``hold_line`` (the improved controller) each line also carries the planned
+line itself, so that after a landmark check or a fix has corrected the estimate the
+remaining moves steer the vehicle onto the plan's true lines and stations. At a
+check the robot measures the landmarks and the vehicle fuses the measurements.
 """
 
 from __future__ import annotations
@@ -21,11 +25,12 @@ from typing import Any, Literal
 from mission.links import LinkStatus, Outcome, VehicleLink
 from mission.plan.compile import Step
 from mission.plan.model import Plan
-from mission.robot import RobotLink, WorkOrder
+from mission.robot import RobotLink, SightingFailed, WorkOrder
 from mission.runfiles import RunDir
 from vehicle import LegsUp, Line, SetPose, Turn
 from vehicle.angles import wrap_angle
-from vehicle.commands import Command
+from vehicle.commands import Command, Fix
+from vehicle.estimator import Pose
 
 __all__ = ["Executor", "ExitCode", "MissionReport", "StationResult"]
 
@@ -54,6 +59,14 @@ class StationResult:
     measured: tuple[float, float, float] | None = None
     work: WorkResult = "skipped"
     time_s: float = 0.0
+    planned: tuple[float, float] | None = None  # where the plan puts the station
+
+    @property
+    def placement_error_m(self) -> float | None:
+        """How far the vehicle really stood from the planned station (simulator only)."""
+        if self.planned is None or self.measured is None:
+            return None
+        return math.hypot(self.measured[0] - self.planned[0], self.measured[1] - self.planned[1])
 
     @property
     def error_m(self) -> float | None:
@@ -89,6 +102,12 @@ class StationResult:
             "heading_error_deg": None if heading is None else round(heading, 3),
             "work": self.work,
             "time_s": round(self.time_s, 1),
+            "planned": None
+            if self.planned is None
+            else {"x_m": round(self.planned[0], 4), "y_m": round(self.planned[1], 4)},
+            "placement_error_m": None
+            if self.placement_error_m is None
+            else round(self.placement_error_m, 4),
         }
 
     @staticmethod
@@ -104,6 +123,9 @@ class StationResult:
             pose(data["measured"]),
             data["work"],
             data.get("time_s", 0.0),
+            None
+            if data.get("planned") is None
+            else (data["planned"]["x_m"], data["planned"]["y_m"]),
         )
 
 
@@ -150,6 +172,8 @@ class Executor:
     # Observers (the recorder): every log record, and every station as it is measured.
     on_record: Callable[[dict[str, Any]], None] | None = None
     on_station: Callable[[float, StationResult], None] | None = None
+    # Send each line with the planned line as its reference (re-planning after fixes).
+    hold_line: bool = False
 
     def _log(self, event: str, **data: Any) -> None:
         record = {"t": round(self.link.status().time_s, 3), "event": event, **data}
@@ -206,6 +230,8 @@ class Executor:
             self._log("step_start", step=index, kind=step.kind, what=step.describe())
             if step.kind == "work":
                 outcome = self._work(step, results)
+            elif step.kind == "check":
+                outcome = self._check(step)
             else:
                 command = self._command_for(
                     step, resumed=index == start_index and checkpoint is not None
@@ -254,11 +280,16 @@ class Executor:
             # What is left to the nominal end, along the step's heading.
             c, s = math.cos(target.heading_rad), math.sin(target.heading_rad)
             remaining = (target.x_m - status.x_m) * c + (target.y_m - status.y_m) * s
-            return Line(remaining) if abs(remaining) >= MIN_MOVE_M else None
+            if abs(remaining) < MIN_MOVE_M:
+                return None
+            if self.hold_line:
+                return Line(remaining, Pose(target.x_m, target.y_m, target.heading_rad))
+            return Line(remaining)
         if step.kind == "turn":
             assert isinstance(step.command, Turn)
-            if not resumed:
+            if not resumed and not self.hold_line:
                 return step.command
+            # Resumed, or re-planned after fixes: turn to the planned heading.
             left = wrap_angle(target.heading_rad - status.heading_rad)
             if abs(left) < MIN_TURN_RAD:
                 return None
@@ -289,6 +320,7 @@ class Executor:
         station = step.station
         assert station is not None
         result = results.setdefault(station.id, StationResult(station.id))
+        result.planned = (step.pose_after.x_m, step.pose_after.y_m)
         status = self.link.status()
         if status.legs != "down":
             return Outcome(
@@ -338,6 +370,31 @@ class Executor:
                     f"vehicle {status.state} during work",
                     status,
                 )
+
+    def _check(self, step: Step) -> Outcome:
+        """The robot sights the check's landmarks; the vehicle fuses what it measured."""
+        item = step.check
+        assert item is not None
+        landmarks = [self.plan.site.landmark(i) for i in item.landmarks]
+        status = self.link.status()
+        what = f"check at step {step.index} ({', '.join(item.landmarks)})"
+        try:
+            measurements = self.robot.sight([lm for lm in landmarks if lm is not None], status)
+        except SightingFailed as exc:
+            return Outcome("fault", f"{what}: the robot could not measure: {exc}", status)
+        outcome = self.link.execute(Fix(tuple(measurements)))
+        after = self.link.status()
+        if outcome.kind == "refused":
+            return Outcome("fault", f"{what}: the vehicle refused the fix: {outcome.detail}", after)
+        self._log(
+            "check",
+            landmarks=list(item.landmarks),
+            before=[round(status.x_m, 4), round(status.y_m, 4)],
+            after=[round(after.x_m, 4), round(after.y_m, 4)],
+            moved_mm=round(1000 * math.hypot(after.x_m - status.x_m, after.y_m - status.y_m), 1),
+            detail=outcome.detail,
+        )
+        return outcome
 
     def _measure(self, result: StationResult, status: LinkStatus) -> None:
         self._measure_only(result, status)

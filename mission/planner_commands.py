@@ -195,14 +195,52 @@ def optimise(
     fewer_turns: Annotated[
         bool, typer.Option("--fewer-turns", help="Also merge needless turns between stations.")
     ] = False,
+    accuracy: Annotated[
+        bool,
+        typer.Option(
+            "--accuracy",
+            help="Keep the moves; insert landmark checks before the stations that the "
+            "prediction says would miss the tolerance (or --within).",
+        ),
+    ] = False,
+    within: Annotated[
+        float | None,
+        typer.Option(
+            min=0.0001,
+            max=1.0,
+            help="With --accuracy: the p95 error to reach at each station, metres "
+            "[default: the plan's tolerance].",
+            show_default=False,
+        ),
+    ] = None,
+    runs: Annotated[
+        int,
+        typer.Option(min=20, max=100_000, help="With --accuracy: simulated missions to predict."),
+    ] = 300,
     turn_weight: TurnWeight = None,
     reversal_weight: ReversalWeight = None,
     clearance_weight: ClearanceWeight = None,
     resolution: Resolution = None,
     as_json: AsJson = False,
 ) -> None:
-    """Remove collisions and raise clearance; start, stations and their order are kept."""
+    """Remove collisions and raise clearance; start, stations and their order are kept.
+
+    With --accuracy: keep the route and add landmark checks where they are needed."""
     from mission.planner.planner import optimise_plan
+
+    if accuracy:
+        if fewer_turns:
+            _err.print(
+                "error: --accuracy keeps the moves as they are; run --fewer-turns first, "
+                "then --accuracy on its output",
+                markup=False,
+            )
+            raise typer.Exit(2)
+        _accuracy(plan, output, within, runs, as_json)
+        return
+    if within is not None:
+        _err.print("error: --within goes with --accuracy", markup=False)
+        raise typer.Exit(2)
 
     _carry_out(
         plan,
@@ -210,6 +248,54 @@ def optimise(
         lambda p, source, params: optimise_plan(p, source, fewer_turns=fewer_turns, params=params),
         _options(turn_weight, reversal_weight, clearance_weight, resolution),
         as_json,
+    )
+
+
+def _accuracy(path: Path, output: Path, within: float | None, runs: int, as_json: bool) -> None:
+    from mission.planner.accuracy import insert_checks
+    from mission.planner.planner import PlanningError
+
+    p, source = _load(path)
+    began = time.perf_counter()
+    try:
+        outcome = insert_checks(p, source, within_m=within, runs=runs)
+    except PlanningError as exc:
+        _err.print(f"{path}: error: {exc}", markup=False, highlight=False)
+        raise typer.Exit(1) from None
+    _write(output, outcome.text)
+    seconds = time.perf_counter() - began
+    report = outcome.report()
+    report["output"] = str(output)
+    report["seconds"] = round(seconds, 3)
+    if as_json:
+        typer.echo(json.dumps(report))
+        return
+    goal_mm = outcome.within_m * 1000
+    for row in report["stations"]:  # type: ignore[attr-defined]
+        check = row["check"]
+        what = f"check {', '.join(check)}" if check else "no check needed"
+        if not check and row["p95_before_m"] > outcome.within_m:
+            what = "not helped"
+        _out.print(
+            f"  {row['id']}: predicted p95 {row['p95_before_m'] * 1000:.1f} mm -> "
+            f"{row['p95_after_m'] * 1000:.1f} mm ({what})",
+            markup=False,
+            highlight=False,
+        )
+    for note in outcome.notes:
+        _out.print(f"note: {note}", markup=False, highlight=False)
+    missed = [s.id for s in outcome.after.stations if s.p95_error_m > outcome.within_m]
+    _out.print(
+        f"{len(outcome.added)} checks added; goal p95 <= {goal_mm:g} mm "
+        + ("met at every station" if not missed else f"still missed at {', '.join(missed)}")
+        + f" ({runs} simulated missions each way, {seconds:.1f} s)",
+        markup=False,
+        highlight=False,
+    )
+    _out.print(
+        f"wrote {output}; run it with `trackpilot run {output} --controller improved`",
+        markup=False,
+        highlight=False,
     )
 
 

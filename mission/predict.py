@@ -20,10 +20,13 @@ import numpy as np
 
 from mission.plan.check import CheckResult
 from mission.plan.compile import compile_plan
+from mission.plan.geometry import NominalPose
+from mission.plan.landmarks import SightingParams, check_covariance
 from mission.plan.model import Plan
 from vehicle.commands import Turn
 from vehicle.params import ControllerParams
 from vehicle.sim.batch import (
+    BatchCheck,
     BatchLine,
     BatchOp,
     BatchRest,
@@ -48,7 +51,8 @@ class StationPrediction:
     b_m: float
     angle_deg: float
     p_within_tolerance: float
-    errors_m: np.ndarray  # (N, 2): true minus planned position
+    errors_m: np.ndarray  # (N, 2): true minus estimated position
+    placement_p95_m: float = 0.0  # p95 of the true position's distance from the plan
 
     def ellipse(self) -> tuple[float, float, float, float, float]:
         """For drawing: centre x, y (the planned position plus the mean error); a, b;
@@ -72,6 +76,7 @@ class StationPrediction:
                 "angle_deg": round(self.angle_deg, 1),
             },
             "p_within_tolerance": round(self.p_within_tolerance, 3),
+            "placement_p95_m": round(self.placement_p95_m, 4),
         }
 
 
@@ -107,11 +112,20 @@ def mission_ops(
             # The compiled command carries the angle and the radius (the plan's or the
             # vehicle's), as the executor sends it.
             ops.append(BatchTurn(step.command.angle_rad, step.command.radius_m))
+        elif step.kind == "check" and step.check is not None:
+            ops.append(_check_op(plan, step.check.landmarks, pose))
         elif step.kind == "work" and step.station is not None:
             sid = step.station.id
             nominal.setdefault(sid, (pose.x_m, pose.y_m))
             ops.append(BatchRest(2 * legs_travel_s + step.station.duration_s, mark=sid))
     return ops, nominal
+
+
+def _check_op(plan: Plan, landmark_ids: tuple[str, ...], pose: NominalPose) -> BatchCheck:
+    """What a check leaves: the filter's posterior from its landmarks' sightings."""
+    found = [lm for i in landmark_ids if (lm := plan.site.landmark(i)) is not None]
+    cov = check_covariance(found, pose.x_m, pose.y_m, pose.heading_rad, SightingParams())
+    return BatchCheck(tuple(float(v) for v in cov.ravel()))
 
 
 def _ellipse(errors: np.ndarray) -> tuple[float, float, float]:
@@ -156,7 +170,11 @@ def predict_plan(
     seconds = time.perf_counter() - began
     stations = []
     for sid, (nx, ny) in nominal.items():
-        errors = result.truth[sid][:, :2] - np.array([nx, ny])
+        # A station's error is the run report's: where the vehicle is against where it
+        # believes it is (what the robot's work inherits). Without checks the estimate
+        # stands at the plan within millimetres, so this is also the placement error.
+        errors = result.truth[sid][:, :2] - result.estimate[sid][:, :2]
+        placement = np.hypot(*(result.truth[sid][:, :2] - np.array([nx, ny])).T)
         radial = np.hypot(errors[:, 0], errors[:, 1])
         a, b, angle = _ellipse(errors)
         stations.append(
@@ -170,6 +188,7 @@ def predict_plan(
                 angle_deg=angle,
                 p_within_tolerance=float(np.mean(radial <= plan.tolerance_m)),
                 errors_m=errors,
+                placement_p95_m=float(np.quantile(placement, 0.95)),
             )
         )
     return Prediction(

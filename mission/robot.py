@@ -10,11 +10,21 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, Protocol
+from typing import TYPE_CHECKING, Literal, Protocol
 
-__all__ = ["RobotLink", "SimulatedRobot", "WorkOrder", "WorkState"]
+import numpy as np
+
+from mission.plan.landmarks import SightingParams, sightings
+from mission.plan.model import Landmark
+from vehicle.fusion import Measurement
+
+if TYPE_CHECKING:
+    from mission.links import LinkStatus
+
+__all__ = ["RobotLink", "SightingFailed", "SimulatedRobot", "WorkOrder", "WorkState"]
 
 WorkState = Literal["working", "done", "failed"]
 
@@ -46,13 +56,30 @@ class RobotLink(Protocol):
         """True when the robot has already completed the work at ``station_id``."""
         ...
 
+    def sight(self, landmarks: Sequence[Landmark], status: LinkStatus) -> tuple[Measurement, ...]:
+        """Measure ``landmarks`` from where the vehicle stands; :class:`SightingFailed`
+        saying why when it cannot."""
+        ...
+
+
+class SightingFailed(Exception):
+    """The robot could not measure a landmark; the message says which and why."""
+
 
 class SimulatedRobot:
     """Works for the station's duration in vehicle time; fails where it is told to."""
 
-    def __init__(self, journal: Path | None = None, fail: frozenset[str] = frozenset()) -> None:
+    def __init__(
+        self,
+        journal: Path | None = None,
+        fail: frozenset[str] = frozenset(),
+        rng: np.random.Generator | None = None,
+        sighting: SightingParams | None = None,
+    ) -> None:
         self._journal = journal
         self._fail = fail
+        self._rng = rng if rng is not None else np.random.default_rng(0)
+        self._sighting = sighting or SightingParams()
         self._order: WorkOrder | None = None
         self._started_s = 0.0
         self._done: set[str] = set()
@@ -95,3 +122,15 @@ class SimulatedRobot:
 
     def finished(self, station_id: str) -> bool:
         return station_id in self._done
+
+    def sight(self, landmarks: Sequence[Landmark], status: LinkStatus) -> tuple[Measurement, ...]:
+        """Millimetre sightings from the simulated vehicle's true pose."""
+        truth = status.truth
+        if truth is None:
+            raise SightingFailed(
+                "the simulated robot measures from the simulated vehicle's true pose, and "
+                "this vehicle reports none (a real vehicle needs a real robot's sightings)"
+            )
+        return sightings(
+            landmarks, truth.x_m, truth.y_m, truth.heading_rad, self._rng, self._sighting
+        )

@@ -17,16 +17,19 @@ from rich.table import Table
 
 from mission.executor import Executor, ExitCode, MissionReport, StationResult
 from mission.links import InProcessLink, LinkStatus, VehicleLink
+from mission.odometry_log import OdometryLog
 from mission.plan import check_plan, compile_plan
 from mission.plan.compile import Step
 from mission.plan_commands import load_and_check, predict_option
 from mission.robot import SimulatedRobot
 from mission.runfiles import RunDir, plan_hash
 from vehicle import Controller, Pose, SetPose
+from vehicle.calibration import CalibrationError, VehicleCalibration, apply_calibration
 from vehicle.params import ControllerParams, improved_params
-from vehicle.sim.experiments import seeded_unit
+from vehicle.sim.experiments import run_rng, seeded_unit
 from vehicle.sim.loop import TruePose
 from vehicle.sim.model import PhysicalVehicle
+from vehicle.sim.total_station import TotalStation, TotalStationParams
 
 _err = Console(stderr=True, soft_wrap=True)
 _out = Console(soft_wrap=True)
@@ -40,11 +43,23 @@ def _fail(message: str, code: int = ExitCode.USAGE) -> typer.Exit:
 CONTROLLERS = ("paper", "improved")
 
 
-def controller_params(name: str) -> ControllerParams:
-    """The controller core's parameters: the paper's, or with the improved options."""
-    return (
+def controller_params(name: str, calibration: VehicleCalibration | None = None) -> ControllerParams:
+    """The controller core's parameters: the paper's, or with the improved options;
+    with a unit's calibration in place of the drawing's values when one is given."""
+    params = (
         ControllerParams(improved=improved_params()) if name == "improved" else ControllerParams()
     )
+    return params if calibration is None else apply_calibration(params, calibration)
+
+
+def load_calibration(path: Path | None) -> VehicleCalibration | None:
+    """A ``--calibration`` file, or an error that says what is wrong with it."""
+    if path is None:
+        return None
+    try:
+        return VehicleCalibration.load(path)
+    except CalibrationError as exc:
+        raise _fail(str(exc)) from None
 
 
 def simulated_link(
@@ -54,11 +69,19 @@ def simulated_link(
     resumes: int = 0,
     realtime: bool = False,
     controller: str = "paper",
+    total_station: bool = False,
+    calibration: VehicleCalibration | None = None,
 ) -> InProcessLink:
-    """The in-process simulated vehicle of ``seed`` at ``start``."""
+    """The in-process simulated vehicle of ``seed`` at ``start``, with a simulated
+    total station tracking it when asked."""
     unit, rng = seeded_unit(seed, resumes=resumes)
-    vehicle = PhysicalVehicle(unit, rng, pose=start)
-    link = InProcessLink(Controller(controller_params(controller)), vehicle)
+    station = (
+        TotalStation(TotalStationParams(), run_rng(seed, "total_station", resumes))
+        if total_station
+        else None
+    )
+    vehicle = PhysicalVehicle(unit, rng, pose=start, total_station=station)
+    link = InProcessLink(Controller(controller_params(controller, calibration)), vehicle)
     if realtime:
         link.realtime = True
     return link
@@ -125,6 +148,22 @@ def run(
             "--serve", help="Serve the live recording on loopback for a viewer to connect."
         ),
     ] = False,
+    total_station: Annotated[
+        bool,
+        typer.Option(
+            "--total-station",
+            help="Simulated vehicle: a robotic total station tracks it (2 mm, 20 Hz, "
+            "60 ms late) and the improved controller fuses its fixes.",
+        ),
+    ] = False,
+    calibration: Annotated[
+        Path | None,
+        typer.Option(
+            help="Simulated vehicle: the unit's calibration (trackpilot calibrate) for its "
+            "controller core.",
+            show_default=False,
+        ),
+    ] = None,
     predict: Annotated[
         int,
         predict_option(
@@ -145,6 +184,22 @@ def run(
             "TCP runs its own (trackpilot vehicle serve)"
         )
 
+    if total_station and vehicle != "sim":
+        raise _fail(
+            "--total-station simulates a total station for the in-process vehicle; a "
+            "vehicle over TCP takes its fixes from its own I/O"
+        )
+    if total_station and controller != "improved":
+        raise _fail(
+            "--total-station needs --controller improved: the paper's controller has no "
+            "filter to fuse the fixes with"
+        )
+    if calibration is not None and vehicle != "sim":
+        raise _fail(
+            "--calibration is for the in-process simulated vehicle; a vehicle over TCP "
+            "takes its calibration on its own side (trackpilot vehicle serve --calibration)"
+        )
+    calibrated = load_calibration(calibration)
     if view and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         raise _fail(
             "--view needs a display; use --serve (and connect a viewer), or replay "
@@ -159,6 +214,12 @@ def run(
         raise _fail(f"{plan} is not a valid plan: nothing was sent to the vehicle", ExitCode.FAILED)
     p = loaded.plan
     steps = compile_plan(p, check_plan(p).items)
+    checks = [s for s in steps if s.kind == "check"]
+    if checks and vehicle == "sim" and controller != "improved" and resume is None:
+        raise _fail(
+            f"{plan} has {len(checks)} landmark check(s), which need a controller that "
+            "fuses measurements: run with --controller improved"
+        )
     digest = plan_hash(plan)
 
     checkpoint: dict[str, Any] | None = None
@@ -195,6 +256,8 @@ def run(
             "seed": seed,
             "vehicle": vehicle,
             "controller": controller,
+            "total_station": total_station,
+            "calibration": None if calibrated is None else calibrated.to_json_values(),
             "resumes": 0,
         }
     (run_dir.path / "run.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
@@ -211,7 +274,11 @@ def run(
         recorder.log_prediction(
             {s.id: s.ellipse() for s in predict_plan(p, checked, runs=predict).stations}
         )
-    robot = SimulatedRobot(run_dir.robot_journal, frozenset(fail_station or ()))
+    robot = SimulatedRobot(
+        run_dir.robot_journal,
+        frozenset(fail_station or ()),
+        rng=run_rng(seed, "robot", int(meta["resumes"])),
+    )
     stop_requested = {"flag": False}
 
     def on_sigint(_signum: int, _frame: object) -> None:
@@ -235,18 +302,39 @@ def run(
         skip_failed=skip_failed,
         should_stop=lambda: stop_requested["flag"],
         progress=reporter.update if reporter else None,
+        hold_line=str(meta.get("controller", "paper")) == "improved",
     )
+    odometry = None
+    if isinstance(link, InProcessLink):
+        # Every step's dead reckoning and the measured stations: for trackpilot calibrate.
+        odometry = OdometryLog(link.controller.params)
+        link.observers.append(odometry.observe)
+    on_station = []
     if recorder is not None:
         rec = recorder
         executor.on_record = lambda r: rec.log_event(float(r["t"]), _event_text(r), _event_level(r))
-        executor.on_station = lambda t, s: rec.log_station(
-            t, s.id, s.estimated, s.measured, p.tolerance_m
+        on_station.append(
+            lambda t, s: rec.log_station(t, s.id, s.estimated, s.measured, p.tolerance_m)
         )
+    if odometry is not None:
+        log = odometry
+        on_station.append(lambda t, s: None if s.measured is None else log.measured(t, s.measured))
+    if on_station:
+
+        def station_observed(t: float, s: StationResult) -> None:
+            for observer in on_station:
+                observer(t, s)
+
+        executor.on_station = station_observed
     try:
         report = executor.run_mission(checkpoint)
     finally:
         signal.signal(signal.SIGINT, previous)
         link.close()
+        if odometry is not None:
+            resumes = int(meta["resumes"])
+            name = "odometry.npz" if resumes == 0 else f"odometry-{resumes}.npz"
+            odometry.write(run_dir.path / name)
         if recorder is not None:
             recorder.close()
         if reporter is not None:
@@ -264,6 +352,8 @@ def open_simulated(
     resumes: int = 0,
     realtime: bool = False,
     controller: str = "paper",
+    total_station: bool = False,
+    calibration: VehicleCalibration | None = None,
 ) -> InProcessLink:
     """The in-process simulated vehicle for a fresh run, or restored from a checkpoint.
 
@@ -272,10 +362,23 @@ def open_simulated(
     """
     start = TruePose(p.start.x_m, p.start.y_m, p.start.heading_rad)
     if checkpoint is None:
-        return simulated_link(seed, start, realtime=realtime, controller=controller)
+        return simulated_link(
+            seed,
+            start,
+            realtime=realtime,
+            controller=controller,
+            total_station=total_station,
+            calibration=calibration,
+        )
     truth = checkpoint.get("truth") or [start.x_m, start.y_m, start.heading_rad]
     link = simulated_link(
-        seed, TruePose(*truth), resumes=resumes, realtime=realtime, controller=controller
+        seed,
+        TruePose(*truth),
+        resumes=resumes,
+        realtime=realtime,
+        controller=controller,
+        total_station=total_station,
+        calibration=calibration,
     )
     link.vehicle.place(TruePose(*truth), legs_down=checkpoint.get("legs") != "up")
     link.runtime.tick()
@@ -301,6 +404,8 @@ def _open_link(
             int(meta.get("resumes", 0)),
             realtime,
             str(meta.get("controller", "paper")),
+            bool(meta.get("total_station", False)),
+            VehicleCalibration(**meta["calibration"]) if meta.get("calibration") else None,
         )
     if vehicle.startswith("tcp://"):
         from mission.tcp_link import TcpLink, parse_address

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import math
-from typing import Annotated
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any
 
 import numpy as np
 import typer
@@ -13,8 +15,9 @@ from rich.console import Console
 from rich.table import Table
 
 from vehicle import Controller, LegsDown, LegsUp, Line, Pose, Turn
+from vehicle.calibration import apply_calibration
 from vehicle.commands import Command
-from vehicle.controller import EventKind
+from vehicle.controller import EventKind, Status
 from vehicle.params import ControllerParams, improved_params
 from vehicle.sim import IdealVehicle, TruePose, ideal_params, run_commands
 from vehicle.sim.experiments import (
@@ -117,9 +120,33 @@ def paper(
             "cross-track correction and a longer gyro bias window before turns; 'both'."
         ),
     ] = "paper",
+    calibration: Annotated[
+        Path | None,
+        typer.Option(
+            help="A calibration (trackpilot calibrate) for the controller; the experiments "
+            "then drive that one unit (--unit) with each run's own noise.",
+            show_default=False,
+        ),
+    ] = None,
+    unit: Annotated[
+        int | None,
+        typer.Option(
+            help="Drive this one unit in every run (default: a new unit each run).",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Reproduce the paper's experiments (line, curve, Fig. 3) with and without slack take-up."""
+    from mission.run_command import load_calibration
+
     _check_positive(runs, "--runs")
+    cal = load_calibration(calibration)
+    if cal is not None and unit is None:
+        _err.print(
+            "error: a calibration is of one unit: give --unit (the seed the calibrated "
+            "unit was drawn from)"
+        )
+        raise typer.Exit(2)
     if controller not in ("paper", "improved", "both"):
         _err.print(f"error: --controller must be paper, improved or both, not {controller!r}")
         raise typer.Exit(2)
@@ -128,9 +155,13 @@ def paper(
         name: paper_table(
             runs=runs,
             seed=seed,
-            controller_params=ControllerParams(improved=improved_params())
-            if name == "improved"
-            else None,
+            controller_params=_calibrated(
+                ControllerParams(improved=improved_params())
+                if name == "improved"
+                else ControllerParams(),
+                cal,
+            ),
+            unit_seed=unit,
         )
         for name in which
     }
@@ -149,6 +180,10 @@ def paper(
         return
     for name, table in tables.items():
         _paper_table(table, seed, name)
+
+
+def _calibrated(params: ControllerParams, cal: Any) -> ControllerParams:
+    return params if cal is None else apply_calibration(params, cal)
 
 
 def _paper_table(table: list[ExperimentSummary], seed: int, controller: str) -> None:
@@ -178,21 +213,95 @@ def _paper_table(table: list[ExperimentSummary], seed: int, controller: str) -> 
 
 @app.command("umbmark")
 def umbmark_command(
-    seed: Annotated[int, typer.Option(help="Seed of the unit and its noise.")] = 1,
+    seed: Annotated[int, typer.Option(help="Seed of the laps' noise (and of the unit).")] = 1,
+    unit: Annotated[
+        int | None,
+        typer.Option(help="Seed of the unit, when it differs from --seed.", show_default=False),
+    ] = None,
     side: Annotated[float, typer.Option(help="Side of the square, metres.")] = 4.0,
+    laps: Annotated[
+        int,
+        typer.Option(
+            min=1, max=1000, help="Laps each way (Borenstein & Feng: 5; more average the noise)."
+        ),
+    ] = 5,
+    calibration: Annotated[
+        Path | None,
+        typer.Option(
+            help="The unit's calibration (trackpilot calibrate) for its controller.",
+            show_default=False,
+        ),
+    ] = None,
+    systematic: Annotated[
+        bool,
+        typer.Option(
+            "--systematic",
+            help="Switch the unit's random errors off (gyro noise, bias walk and drift, "
+            "loop jitter): measure its systematic error alone.",
+        ),
+    ] = False,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="Write each lap's odometry log, with the true pose after every move, "
+            "into this directory (for trackpilot calibrate).",
+            show_default=False,
+        ),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Borenstein & Feng's UMBmark: five 4 m squares each way; systematic errors and corrections."""
+    from mission.odometry_log import OdometryLog
+    from mission.run_command import load_calibration
+
     if not (math.isfinite(side) and side > 0):
         _err.print(f"error: --side must be a positive number of metres, got {side}")
         raise typer.Exit(2)
+    cal = load_calibration(calibration)
+    params = ControllerParams() if cal is None else apply_calibration(ControllerParams(), cal)
+    logs: dict[int, OdometryLog] = {}
+    hooks = None
+    if out is not None:
+        if out.exists() and any(out.iterdir()):
+            _err.print(f"error: {out} exists and is not empty: choose another --out")
+            raise typer.Exit(2)
+
+        def lap_observer(k: int) -> Callable[[float, Any, Status, Any], None]:
+            log = logs.setdefault(k, OdometryLog(params))
+            return lambda t, _readings, status, _outputs: log.observe(t, status)
+
+        def measured(k: int, t: float, truth: TruePose) -> None:
+            logs[k].measured(t, (truth.x_m, truth.y_m, truth.heading_rad))
+
+        hooks = (lap_observer, measured)
     try:
-        r = umbmark(seed=seed, side_m=side)
+        r = umbmark(
+            seed=seed,
+            side_m=side,
+            unit_seed=unit,
+            systematic=systematic,
+            controller_params=params,
+            hooks=hooks,
+            laps=laps,
+        )
     except ValueError as exc:
         _err.print(f"error: {exc}")
         raise typer.Exit(2) from None
+    if out is not None:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            for k, log in sorted(logs.items()):
+                lap = out / f"lap{k + 1:03d}-{'cw' if k < laps else 'ccw'}"
+                lap.mkdir(exist_ok=True)
+                log.write(lap / "odometry.npz")
+        except OSError as exc:
+            _err.print(f"error: cannot write the laps into {out}: {exc.strerror or exc}")
+            raise typer.Exit(2) from None
     data = {
         "seed": seed,
+        "unit": seed if unit is None else unit,
+        "systematic": systematic,
+        "calibrated": calibration is not None,
         "side_m": side,
         "cw_errors_m": [[round(x, 5), round(y, 5)] for x, y in r.cw_errors],
         "ccw_errors_m": [[round(x, 5), round(y, 5)] for x, y in r.ccw_errors],
@@ -214,7 +323,9 @@ def umbmark_command(
         "direction",
         "return errors (x, y) mm",
         "centroid mm",
-        title=f"UMBmark, {side:g} m square, seed {seed}",
+        title=f"UMBmark, {side:g} m square, unit {seed if unit is None else unit}, seed {seed}"
+        + (", systematic errors only" if systematic else "")
+        + (", calibrated" if calibration is not None else ""),
     )
     for name, errs, cg in (
         ("clockwise", r.cw_errors, r.cw_centroid),

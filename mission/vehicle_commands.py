@@ -61,9 +61,29 @@ def serve(
         float, typer.Option(help="Run this many times faster than real time.")
     ] = 1.0,
     seed: Annotated[int, typer.Option(help="Seed of the simulated vehicle.")] = 1,
+    controller_name: Annotated[
+        str,
+        typer.Option(
+            "--controller",
+            help="'paper', or 'improved' (slack take-up, cross-track, fusion of fixes).",
+        ),
+    ] = "paper",
+    calibration: Annotated[
+        Path | None,
+        typer.Option(
+            help="The unit's calibration (trackpilot calibrate) for its controller core.",
+            show_default=False,
+        ),
+    ] = None,
     secret_file: SecretOpt = None,
 ) -> None:
     """Run the controller core in real time and serve it over TCP (docs/protocol.md)."""
+    from mission.run_command import CONTROLLERS, controller_params, load_calibration
+
+    if controller_name not in CONTROLLERS:
+        _err.print(f"error: --controller must be 'paper' or 'improved', not {controller_name!r}")
+        raise typer.Exit(2)
+    params = controller_params(controller_name, load_calibration(calibration))
     if not sim:
         _err.print("error: only the simulated vehicle exists so far: give --sim")
         raise typer.Exit(2)
@@ -73,7 +93,7 @@ def serve(
     root = np.random.SeedSequence(seed)
     unit = paper_profile().sample_unit(np.random.default_rng(child_seed(root, 0)))
     vehicle = PhysicalVehicle(unit, np.random.default_rng(child_seed(root, 1)))
-    controller = Controller()
+    controller = Controller(params)
     runtime = Runtime(
         controller,
         vehicle,

@@ -8,6 +8,16 @@ site:
   obstacles:
     - {name: cable drum, polygon: [[17.0, 2.55], [18.2, 2.55], [18.2, 3.0], [17.0, 3.0]]}
     - {name: fire door recess, polygon: [[29.0, 0.0], [30.4, 0.0], [30.4, 0.3], [29.0, 0.3]]}
+  # What the robot can measure to correct the estimate (landmark checks): the side
+  # walls' faces and target plates on the north wall every 6 m.
+  landmarks:
+    - {id: wall-S, face: [[0, 0], [42, 0]]}
+    - {id: wall-N, face: [[0, 3], [42, 3]]}
+    - {id: T6, mark: [6.0, 3.0]}
+    - {id: T12, mark: [12.0, 3.0]}
+    - {id: T24, mark: [24.0, 3.0]}
+    - {id: T30, mark: [30.0, 3.0]}
+    - {id: T36, mark: [36.0, 3.0]}
 tolerance: 0.05
 start: {x: 2.5, y: 1.5, heading: 0}
 route:

@@ -9,6 +9,46 @@ site:
     - {name: column H1, polygon: [[13.8, 4.45], [14.2, 4.45], [14.2, 4.85], [13.8, 4.85]]}
     - {name: column H2, polygon: [[25.8, 7.75], [26.2, 7.75], [26.2, 8.15], [25.8, 8.15]]}
     - {name: pallet of anchors, polygon: [[1.0, 13.0], [2.2, 13.0], [2.2, 14.0], [1.0, 14.0]]}
+  # What the robot can measure to correct the estimate (landmark checks): the hall's
+  # wall faces and the surveyor's target plates on the long walls every 4 m.
+  landmarks:
+    - {id: wall-S, face: [[0, 0], [40, 0]]}
+    - {id: wall-N, face: [[0, 16], [40, 16]]}
+    - {id: wall-W, face: [[0, 0], [0, 16]]}
+    - {id: wall-E, face: [[40, 0], [40, 16]]}
+    - {id: S4, mark: [4, 0]}
+    - {id: S8, mark: [8, 0]}
+    - {id: S12, mark: [12, 0]}
+    - {id: S16, mark: [16, 0]}
+    - {id: S20, mark: [20, 0]}
+    - {id: S24, mark: [24, 0]}
+    - {id: S28, mark: [28, 0]}
+    - {id: S32, mark: [32, 0]}
+    - {id: S36, mark: [36, 0]}
+    - {id: N4, mark: [4, 16]}
+    - {id: N8, mark: [8, 16]}
+    - {id: N12, mark: [12, 16]}
+    - {id: N16, mark: [16, 16]}
+    - {id: N20, mark: [20, 16]}
+    - {id: N24, mark: [24, 16]}
+    - {id: N28, mark: [28, 16]}
+    - {id: N32, mark: [32, 16]}
+    - {id: N36, mark: [36, 16]}
+    # The surveyor's floor marks between the rows, every 4 m.
+    - {id: F7a, mark: [7, 4.65]}
+    - {id: F11a, mark: [11, 4.65]}
+    - {id: F15a, mark: [15, 4.65]}
+    - {id: F19a, mark: [19, 4.65]}
+    - {id: F23a, mark: [23, 4.65]}
+    - {id: F27a, mark: [27, 4.65]}
+    - {id: F31a, mark: [31, 4.65]}
+    - {id: F7b, mark: [7, 7.95]}
+    - {id: F11b, mark: [11, 7.95]}
+    - {id: F15b, mark: [15, 7.95]}
+    - {id: F19b, mark: [19, 7.95]}
+    - {id: F23b, mark: [23, 7.95]}
+    - {id: F27b, mark: [27, 7.95]}
+    - {id: F31b, mark: [31, 7.95]}
 vehicle:
   clearance: 0.25                  # forklifts pass: keep a little more room
 tolerance: 0.05

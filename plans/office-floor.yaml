@@ -22,6 +22,29 @@ site:
     - {name: column C3, polygon: [[17.8, 14.8], [18.2, 14.8], [18.2, 15.2], [17.8, 15.2]]}
     - {name: column C4, polygon: [[23.8, 14.8], [24.2, 14.8], [24.2, 15.2], [23.8, 15.2]]}
     - {name: plasterboard stack, polygon: [[1.0, 17.0], [3.5, 17.0], [3.5, 18.2], [1.0, 18.2]]}
+  # What the robot can measure to correct the estimate (landmark checks): the outer
+  # walls' faces and the surveyor's target plates on the columns, facing the corridors.
+  landmarks:
+    - {id: wall-S, face: [[0, 0], [26, 0]]}
+    - {id: wall-W, face: [[0, 0], [0, 20]]}
+    - {id: wall-N, face: [[0, 20], [30, 20]]}
+    - {id: wall-E, face: [[30, 4], [30, 20]]}
+    - {id: A1, mark: [6.0, 5.2]}
+    - {id: A2, mark: [12.0, 5.2]}
+    - {id: A3, mark: [18.0, 5.2]}
+    - {id: A4, mark: [24.0, 5.2]}
+    - {id: B1s, mark: [6.0, 9.8]}
+    - {id: B2s, mark: [12.0, 9.8]}
+    - {id: B3s, mark: [18.0, 9.8]}
+    - {id: B4s, mark: [24.0, 9.8]}
+    - {id: B1n, mark: [6.0, 10.2]}
+    - {id: B2n, mark: [12.0, 10.2]}
+    - {id: B3n, mark: [18.0, 10.2]}
+    - {id: B4n, mark: [24.0, 10.2]}
+    - {id: C1, mark: [6.0, 14.8]}
+    - {id: C2, mark: [12.0, 14.8]}
+    - {id: C3, mark: [18.0, 14.8]}
+    - {id: C4, mark: [24.0, 14.8]}
 tolerance: 0.10                        # ceiling hangers tolerate ±100 mm
 start: {x: 2.0, y: 7.5, heading: 0}
 route:

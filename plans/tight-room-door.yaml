@@ -11,6 +11,14 @@ site:
   wall_thickness: 0.2
   obstacles:
     - {name: riser duct, polygon: [[11.2, 8.6], [12.0, 8.6], [12.0, 10.0], [11.2, 10.0]]}
+  # Wall faces the robot can measure to correct the estimate (landmark checks).
+  landmarks:
+    - {id: room-back, face: [[6, 10], [11.2, 10]]}
+    - {id: room-west, face: [[6, 6.1], [6, 10]]}
+    - {id: room-east, face: [[12, 6.1], [12, 8.6]]}
+    - {id: lobby-S, face: [[0, 0], [20, 0]]}
+    - {id: lobby-E, face: [[20, 0], [20, 6]]}
+    - {id: lobby-W, face: [[0, 0], [0, 6]]}
 tolerance: 0.05
 start: {x: 2.0, y: 2.5, heading: 0}
 route:

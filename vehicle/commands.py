@@ -10,15 +10,35 @@ import math
 from dataclasses import dataclass
 
 from vehicle.estimator import Pose
+from vehicle.fusion import Measurement
 
-__all__ = ["Command", "EStop", "LegsDown", "LegsUp", "Line", "Reset", "SetPose", "Stop", "Turn"]
+__all__ = [
+    "Command",
+    "EStop",
+    "Fix",
+    "LegsDown",
+    "LegsUp",
+    "Line",
+    "Reset",
+    "SetPose",
+    "Stop",
+    "Turn",
+]
 
 
 @dataclass(frozen=True, slots=True)
 class Line:
-    """Drive straight along the current heading; a negative distance reverses."""
+    """Drive straight along the current heading; a negative distance reverses.
+
+    With ``reference`` the line is that one (through its point, along its heading),
+    not the one the vehicle happens to stand on: the move holds the reference's
+    heading (and, with the improved controller's cross-track term, the line itself),
+    and the distance counts from the start's projection onto it. The executor sends
+    the planned line so that a corrected estimate steers the vehicle back onto it.
+    """
 
     distance_m: float
+    reference: Pose | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,6 +70,17 @@ class SetPose:
 
 
 @dataclass(frozen=True, slots=True)
+class Fix:
+    """External measurements to fuse with dead reckoning (the robot's landmark sightings).
+
+    Accepted in any state; the filter takes each at its age. Only a controller with
+    fusion (the improved one) takes them: the paper's has no filter.
+    """
+
+    measurements: tuple[Measurement, ...]
+
+
+@dataclass(frozen=True, slots=True)
 class Stop:
     """Ramp the current move down to a stop; the command ends there (not latched)."""
 
@@ -67,4 +98,4 @@ class Reset:
     """Clear a latched emergency stop or fault, once its cause is gone."""
 
 
-Command = Line | Turn | LegsDown | LegsUp | SetPose | Stop | EStop | Reset
+Command = Line | Turn | LegsDown | LegsUp | SetPose | Fix | Stop | EStop | Reset

@@ -18,9 +18,21 @@ from collections import deque
 from dataclasses import dataclass
 from enum import Enum
 
-from vehicle.commands import Command, EStop, LegsDown, LegsUp, Line, Reset, SetPose, Stop, Turn
+from vehicle.commands import (
+    Command,
+    EStop,
+    Fix,
+    LegsDown,
+    LegsUp,
+    Line,
+    Reset,
+    SetPose,
+    Stop,
+    Turn,
+)
 from vehicle.encoder import EncoderFault, TrackOdometer
 from vehicle.estimator import Pose, PoseEstimator
+from vehicle.fusion import Measurement, PoseFilter, check_measurement
 from vehicle.gyro import GyroBiasEstimator, gyro_rate_radps, gyro_saturated
 from vehicle.io import Outputs, Readings
 from vehicle.kinematics import omega_from_tracks
@@ -37,6 +49,7 @@ __all__ = [
     "Event",
     "EventKind",
     "Fault",
+    "OdometryStep",
     "State",
     "Status",
     "StepResult",
@@ -83,6 +96,7 @@ class EventKind(Enum):
     ESTOP = "estop"
     FAULT = "fault"
     RESET = "reset"
+    FIX_REJECTED = "fix_rejected"  # an external measurement the filter did not use
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,6 +106,25 @@ class Event:
     kind: EventKind
     detail: str
     command: Command | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class OdometryStep:
+    """What one step's dead reckoning was made of: enough to replay it with other
+    parameters (``trackpilot calibrate``). Distances are as the controller's diameters
+    counted them (after the slack model); the rate is the gyro's, before its scale
+    and bias are taken out."""
+
+    dt_s: float
+    left_m: float
+    right_m: float
+    gyro_rate_radps: float  # volts times the data sheet's rate per volt
+    bias_radps: float  # the bias taken out of it (after the scale, with the drift)
+    bias_age_s: float  # how old the estimate at rest is (the drift's lever)
+    mode: int  # 0 a line (eq. 9-11), 1 a curve (eq. 14-17), 2 a take-up (gyro heading only)
+    radius_m: float  # the curve's radius, + left and - right (0 outside curves)
+    reset: bool  # the estimate was set (start pose, fix) before this step
+    before: Pose  # the estimate before this step (heading unwrapped)
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,6 +142,9 @@ class Status:
     legs: LegPosition
     command: Command | None
     faults: tuple[Fault, ...]
+    # 1σ of the position estimate when the controller fuses external measurements.
+    position_sigma_m: float | None = None
+    odometry: OdometryStep | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -129,10 +165,17 @@ class Controller:
 
     def __init__(self, params: ControllerParams | None = None, pose: Pose | None = None) -> None:
         self.params = p = params or ControllerParams()
-        self._odo_left = TrackOdometer(p.geometry.wheel_diameter_m, p.encoder)
-        self._odo_right = TrackOdometer(p.geometry.wheel_diameter_m, p.encoder)
+        self._odo_left = TrackOdometer(p.geometry.left_diameter_m, p.encoder)
+        self._odo_right = TrackOdometer(p.geometry.right_diameter_m, p.encoder)
+        self._pose_reset = True  # the estimate was set (not integrated) since the last step
+        self._bias_age_s = 0.0  # since the middle of the bias estimate's window
         self._bias = GyroBiasEstimator(p.gyro, p.nominal_period_s)
         self._estimator = PoseEstimator(pose)
+        fusion = p.improved.fusion
+        self._filter = PoseFilter(fusion, self._estimator.pose) if fusion is not None else None
+        self._measurements: list[Measurement] = []
+        self._fixes: list[Fix] = []  # Fix commands whose measurements await the next step
+        self._time_s = 0.0
         self._slack_left = SlackModel(p.improved.slack_m)
         self._slack_right = SlackModel(p.improved.slack_m)
         # Improved controller: where the tracks' gaps stand is unknown until taken up.
@@ -201,14 +244,20 @@ class Controller:
                 self._reset()
             case SetPose(pose=pose):
                 self._estimator.set_pose(pose)
+                self._pose_reset = True
+                if self._filter is not None:
+                    self._filter.reset(pose, self._time_s)
                 self._pending.append(Event(EventKind.DONE, "pose set", command))
+            case Fix(measurements=measurements):
+                self._measurements.extend(measurements)
+                self._fixes.append(command)
             case LegsDown():
                 self._begin(command, State.LEGS_MOVING)
                 self._legs.start(LegPosition.DOWN)
             case LegsUp():
                 self._begin(command, State.LEGS_MOVING)
                 self._legs.start(LegPosition.UP)
-            case Line(distance_m=d):
+            case Line(distance_m=d, reference=reference):
                 self._begin(command, State.MOVING)
                 self._plan_takeup(1.0 if d >= 0.0 else -1.0)
                 self._move = LinearMove(
@@ -217,6 +266,7 @@ class Controller:
                     self.params.linear,
                     self.params.geometry.track_distance_m,
                     cross_track_per_m=self.params.improved.cross_track_per_m,
+                    reference=reference,
                 )
             case Turn(angle_rad=a, radius_m=radius):
                 self._begin(command, State.MOVING)
@@ -281,6 +331,19 @@ class Controller:
         latched = state in (State.ESTOPPED, State.FAULT)
         if isinstance(command, EStop):
             return None  # always accepted, in every state
+        if isinstance(command, Fix):
+            if self._filter is None:
+                return (
+                    "this controller does not fuse external measurements: "
+                    "use the improved controller (fusion on)"
+                )
+            if not command.measurements:
+                return "a fix needs at least one measurement"
+            for m in command.measurements:
+                why = check_measurement(m)
+                if why is not None:
+                    return why
+            return None
         if isinstance(command, Reset):
             if not latched:
                 return f"nothing to reset: the controller is {state.value}"
@@ -405,6 +468,13 @@ class Controller:
         )
         self._check_gyro_noise(raw_rate, events)
         bias = self._bias.step(raw_rate, at_rest)
+        # The estimate's age: half its window while it is being formed at rest, growing
+        # otherwise; the bias drifts on meanwhile (a calibrated drift rate, or none).
+        if at_rest and self._bias.samples >= p.gyro.bias_min_samples:
+            self._bias_age_s = 0.5 * (self._bias.samples - 1) * p.nominal_period_s
+        else:
+            self._bias_age_s += dt_s
+        bias += p.gyro.drift_radps_per_s * self._bias_age_s
         self._gyro_rate_radps = rate = raw_rate - bias
         self._check_gyro_still(left.speed_mps, right.speed_mps, rate, dt_s, events)
 
@@ -412,15 +482,38 @@ class Controller:
         # The tracks' gaps follow the wheels whatever the move (software slack take-up).
         moved_left = self._slack_left.step(left.delta_m)
         moved_right = self._slack_right.step(right.delta_m)
+        before = self._estimator.pose_unwrapped
+        radius_m = 0.0
         if self._takeup and not self._awaiting_bias:
             # Taking up slack the vehicle only pivots a little on one track: the gyro
             # sees that; the centre moves by half the bitten travel at most (~1 mm).
+            mode = 2
             self._estimator.update_curve(rate, dt_s, 0.0, 0.0)
         elif isinstance(self._move, CurveMove) and not self._awaiting_bias:
-            along, cross = p.geometry.turn_displacement_m(self._move.radius_m)
+            mode = 1
+            side = 1 if self._move.angle_rad >= 0.0 else -1
+            radius_m = side * self._move.radius_m  # signed in the log: + left, - right
+            along, cross = p.geometry.turn_displacement_m(self._move.radius_m, side)
             self._estimator.update_curve(rate, dt_s, along, cross)
         else:
+            mode = 0
             self._estimator.update_linear(moved_left, moved_right, p.geometry.track_distance_m)
+        odometry = OdometryStep(
+            dt_s,
+            moved_left,
+            moved_right,
+            raw_rate * p.gyro.scale,
+            bias,
+            self._bias_age_s,
+            mode,
+            radius_m,
+            self._pose_reset,
+            before,
+        )
+        self._pose_reset = False
+        self._time_s += dt_s
+        if self._filter is not None:
+            self._fuse(before, dt_s, readings, events)
 
         if self._state is State.MOVING:
             self._step_move(left.speed_mps, right.speed_mps, rate, dt_s, events)
@@ -440,8 +533,46 @@ class Controller:
             legs=self._legs_position,
             command=self._command,
             faults=tuple(self._faults),
+            position_sigma_m=None if self._filter is None else self._filter.position_sigma_m,
+            odometry=odometry,
         )
         return StepResult(outputs, status, tuple(events))
+
+    def _fuse(self, before: Pose, dt_s: float, readings: Readings, events: list[Event]) -> None:
+        """The filter follows the dead reckoning and fuses what was measured; the
+        estimator then carries the filter's pose (the paper's recalibration, each step)."""
+        filt = self._filter
+        assert filt is not None
+        # As the estimator chose above: the gyro gives the heading in turns and take-ups.
+        in_curve = not self._awaiting_bias and (
+            bool(self._takeup) or isinstance(self._move, CurveMove)
+        )
+        filt.predict(before, self._estimator.pose_unwrapped, dt_s, curve=in_curve)
+        measured = [*readings.fixes, *self._measurements]
+        if not measured:
+            return
+        self._measurements = []
+        used = 0
+        start = filt.pose
+        for result in filt.fuse(measured):
+            if result.accepted:
+                used += 1
+            else:
+                events.append(Event(EventKind.FIX_REJECTED, result.detail))
+        after = filt.pose
+        moved_m = math.hypot(after.x_m - start.x_m, after.y_m - start.y_m)
+        self._estimator.set_pose(after)
+        self._pose_reset = True
+        for fix in self._fixes:
+            events.append(
+                Event(
+                    EventKind.DONE,
+                    f"fix: {used} of {len(measured)} measurements used, estimate moved "
+                    f"{moved_m * 1000:.1f} mm (±{filt.position_sigma_m * 1000:.1f} mm)",
+                    fix,
+                )
+            )
+        self._fixes = []
 
     def _step_move(
         self,
@@ -684,6 +815,8 @@ def _describe(command: Command | None) -> str:
                 f"set pose ({pose.x_m:.3f} m, {pose.y_m:.3f} m, "
                 f"{math.degrees(pose.heading_rad):.1f}°)"
             )
+        case Fix(measurements=ms):
+            return f"fix of {len(ms)} measurement{'s' if len(ms) != 1 else ''}"
         case Stop():
             return "stop"
         case EStop():

@@ -44,6 +44,11 @@ class PoseEstimator:
         return Pose(self._x_m, self._y_m, wrap_angle(self._heading_rad))
 
     @property
+    def pose_unwrapped(self) -> Pose:
+        """The current estimate with the heading as integrated (not wrapped)."""
+        return Pose(self._x_m, self._y_m, self._heading_rad)
+
+    @property
     def heading_unwrapped_rad(self) -> float:
         """The heading without wrapping, for moves that count turned angle."""
         return self._heading_rad

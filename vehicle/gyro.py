@@ -17,8 +17,9 @@ __all__ = ["GyroBiasEstimator", "gyro_rate_radps", "gyro_saturated"]
 
 
 def gyro_rate_radps(volts: float, params: GyroParams) -> float:
-    """Angular rate from the gyro's output voltage: linear, ±2.5 V for ±50 °/s."""
-    return volts * params.full_scale_rate_radps / params.full_scale_volts
+    """Angular rate from the gyro's output voltage: linear, ±2.5 V for ±50 °/s, divided
+    by the gyro's calibrated scale."""
+    return volts * params.full_scale_rate_radps / params.full_scale_volts / params.scale
 
 
 def gyro_saturated(volts: float, params: GyroParams) -> bool:

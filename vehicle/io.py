@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+from vehicle.fusion import Measurement
+
 __all__ = ["Outputs", "Readings", "VehicleIO"]
 
 
@@ -24,10 +26,9 @@ class Readings:
     estop_closed: bool  # True while the emergency circuit is closed (safe to move)
     legs_up: bool  # end switch: legs fully up
     legs_down: bool  # end switch: legs fully down (on the floor)
-    # An external position fix (x_m, y_m, heading_rad, age_s) when a positioning
-    # system supplies one this period; reserved by the paper ("interfaces and
-    # capacity are reserved"), used by later estimators.
-    external_fix: tuple[float, float, float, float] | None = None
+    # External position measurements that arrived this period (a total station's
+    # fixes, each with its age); the paper reserved the interface for them.
+    fixes: tuple[Measurement, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)

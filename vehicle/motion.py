@@ -78,10 +78,12 @@ class LinearMove:
         track_distance_m: float,
         *,
         cross_track_per_m: float = 0.0,
+        reference: Pose | None = None,
     ) -> None:
         self.distance_m = distance_m
         self._cross_track_per_m = cross_track_per_m
-        self._start = start
+        self._reference = reference
+        self._start = self._on_reference(start)
         self._params = params
         self._r_m = track_distance_m
         self._direction = 1.0 if distance_m >= 0.0 else -1.0
@@ -91,8 +93,21 @@ class LinearMove:
     def restart_from(self, start: Pose) -> None:
         """Count the line from ``start`` (where the vehicle stands when it really starts),
         with what was left of it then."""
+        start = self._on_reference(start)
         self.distance_m = self._direction * self.remaining_m(start)
         self._start = start
+
+    def _on_reference(self, pose: Pose) -> Pose:
+        """``pose`` projected onto the reference line, with its heading (or ``pose``)."""
+        ref = self._reference
+        if ref is None:
+            return pose
+        c, s = math.cos(ref.heading_rad), math.sin(ref.heading_rad)
+        along = (pose.x_m - ref.x_m) * c + (pose.y_m - ref.y_m) * s
+        # The reference's heading unwrapped next to the vehicle's, so that eq. (8)'s
+        # heading error is the small difference, whatever turns came before.
+        heading = pose.heading_rad + wrap_angle(ref.heading_rad - pose.heading_rad)
+        return Pose(ref.x_m + along * c, ref.y_m + along * s, heading)
 
     def travelled_m(self, pose: Pose) -> float:
         """Signed distance travelled along the start heading."""

@@ -16,6 +16,7 @@ __all__ = [
     "ControllerParams",
     "CurveMoveParams",
     "EncoderParams",
+    "FusionParams",
     "GeometryParams",
     "GyroParams",
     "LegParams",
@@ -37,9 +38,30 @@ class GeometryParams:
     # commanded radius (plan-format.md), so they are stored as ratios to it.
     turn_along_ratio: float = 1.8 / 1.5  # paper: R_x = 1.8 m at R = 1.5 m
     turn_cross_ratio: float = 1.5 / 1.5  # paper: R_y = 1.5 m at R = 1.5 m
+    # A calibrated unit's effective diameters, each track its own (trackpilot
+    # calibrate); None: the drawing's ``wheel_diameter_m``.
+    left_wheel_diameter_m: float | None = None
+    right_wheel_diameter_m: float | None = None
 
-    def turn_displacement_m(self, radius_m: float) -> tuple[float, float]:
-        """(R_x, R_y) of eq. (15)-(16) for a turn at ``radius_m``."""
+    @property
+    def left_diameter_m(self) -> float:
+        return self.left_wheel_diameter_m or self.wheel_diameter_m
+
+    @property
+    def right_diameter_m(self) -> float:
+        return self.right_wheel_diameter_m or self.wheel_diameter_m
+
+    # A calibrated unit may turn right differently from left (its tracks and valves
+    # differ); None: the right turn mirrors the left.
+    right_turn_along_ratio: float | None = None
+    right_turn_cross_ratio: float | None = None
+
+    def turn_displacement_m(self, radius_m: float, direction: int = 1) -> tuple[float, float]:
+        """(R_x, R_y) of eq. (15)-(16) for a turn at ``radius_m``, left (+1) or right (-1)."""
+        if direction < 0:
+            along = self.right_turn_along_ratio or self.turn_along_ratio
+            cross = self.right_turn_cross_ratio or self.turn_cross_ratio
+            return (along * radius_m, cross * radius_m)
         return (self.turn_along_ratio * radius_m, self.turn_cross_ratio * radius_m)
 
 
@@ -66,6 +88,13 @@ class GyroParams:
 
     full_scale_volts: float = 2.5
     full_scale_rate_radps: float = math.radians(50.0)
+    # The gyro's scale: what it reads per unit of true rate (1 by its data sheet; a
+    # calibrated unit's own value from trackpilot calibrate).
+    scale: float = 1.0
+    # How fast the bias drifts (the paper saw 1.98 °/s per hour): the estimate made at
+    # rest is carried forward at this rate while the vehicle moves. 0 by the data
+    # sheet; a calibrated unit's own value from trackpilot calibrate.
+    drift_radps_per_s: float = 0.0
     # A reading this close to full scale is saturated: the true rate is unknown.
     saturation_fraction: float = 0.98  # assumption
     # The paper averages the ten samples before a move; when the vehicle has stood
@@ -184,6 +213,33 @@ class SensorCheckParams:
 
 
 @dataclass(frozen=True, kw_only=True)
+class FusionParams:
+    """The filter that fuses external measurements with dead reckoning (vehicle/fusion.py).
+
+    The dead-reckoning uncertainties are the simulated ``paper`` profile's spreads as
+    random walks (assumptions: the real errors are partly systematic, which the
+    calibration removes; these are their sizes per metre or radian).
+    """
+
+    start_sigma_m: float = 0.002  # the operator's start pose, 1σ per axis
+    start_sigma_rad: float = math.radians(0.1)
+    bias_sigma_radps: float = math.radians(0.01)  # residual bias after the estimate at rest
+    bias_walk_var_radps2_per_s: float = math.radians(0.002) ** 2  # bias instability
+    line_along_var_m2_per_m: float = 0.003**2  # 0.3 % of the wheel diameter
+    line_cross_var_m2_per_m: float = 0.001**2
+    line_heading_var_rad2_per_m: float = 0.006**2  # a 0.2 % diameter difference over 0.8 m
+    curve_position_var_m2_per_rad: float = 0.02**2  # R_x, R_y vary with the floor
+    curve_heading_var_rad2_per_rad: float = 0.01**2  # gyro scale and A/D
+    heading_var_rad2_per_s: float = 0.0  # heading noise while standing (none: legs down)
+    # A measurement further than this from the estimate (squared Mahalanobis
+    # distance) is an outlier or a wrong landmark: rejected and reported (5σ).
+    gate_chi2: float = 25.0
+    # How far back a measurement may have been taken: the total station's latency
+    # is tens of milliseconds; a robot's sighting at rest may take a second or two.
+    history_s: float = 3.0
+
+
+@dataclass(frozen=True, kw_only=True)
 class ImprovedParams:
     """Options beyond the paper's controller (issue 8, "drive better"); each off at 0.
 
@@ -197,6 +253,9 @@ class ImprovedParams:
       heading error does not become a lateral error growing with distance.
     - ``turn_bias_samples``: a turn waits for at least this many samples at rest for
       its gyro bias (the paper's ten leave an error of the A/D's size).
+    - ``fusion``: external measurements (a total station, the robot's sightings of
+      landmarks) are fused with dead reckoning by an EKF (``vehicle/fusion.py``);
+      without it the controller refuses them.
 
     With ``slack_m`` set, the first move after power-up begins with a physical
     take-up (below); afterwards the gap's place is known and followed.
@@ -205,6 +264,7 @@ class ImprovedParams:
     slack_m: float = 0.0
     cross_track_per_m: float = 0.0
     turn_bias_samples: int = 0
+    fusion: FusionParams | None = None
     # Physical take-up at power-up, where the gap stands unknown: each track in turn
     # creeps in the first move's direction until the gyro sees the vehicle pivot on
     # it; the gap is then known. Assumptions: creep and pivot threshold.
@@ -215,7 +275,9 @@ class ImprovedParams:
 def improved_params() -> ImprovedParams:
     """The improved controller's settings (assumptions: the paper profile's nominal
     16 mm slack; a cross-track gain that closes an offset over a few metres)."""
-    return ImprovedParams(slack_m=0.016, cross_track_per_m=0.15, turn_bias_samples=60)
+    return ImprovedParams(
+        slack_m=0.016, cross_track_per_m=0.6, turn_bias_samples=60, fusion=FusionParams()
+    )
 
 
 @dataclass(frozen=True, kw_only=True)

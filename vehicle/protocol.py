@@ -6,9 +6,21 @@ import json
 import math
 from typing import Any
 
-from vehicle.commands import Command, EStop, LegsDown, LegsUp, Line, Reset, SetPose, Stop, Turn
+from vehicle.commands import (
+    Command,
+    EStop,
+    Fix,
+    LegsDown,
+    LegsUp,
+    Line,
+    Reset,
+    SetPose,
+    Stop,
+    Turn,
+)
 from vehicle.controller import Status
 from vehicle.estimator import Pose
+from vehicle.fusion import FaceSighting, MarkSighting, Measurement, PositionFix
 
 __all__ = [
     "MAX_LINE_BYTES",
@@ -35,8 +47,17 @@ def encode_line(message: dict[str, Any]) -> bytes:
 
 def encode_command(command: Command) -> dict[str, Any]:
     match command:
-        case Line(distance_m=d):
+        case Line(distance_m=d, reference=None):
             return {"kind": "line", "distance_m": d}
+        case Line(distance_m=d, reference=ref):
+            assert ref is not None
+            return {
+                "kind": "line",
+                "distance_m": d,
+                "reference": {"x_m": ref.x_m, "y_m": ref.y_m, "heading_rad": ref.heading_rad},
+            }
+        case Fix(measurements=ms):
+            return {"kind": "fix", "measurements": [_encode_measurement(m) for m in ms]}
         case Turn(angle_rad=a, radius_m=r):
             return {"kind": "turn", "angle_rad": a, "radius_m": r}
         case LegsDown():
@@ -52,6 +73,34 @@ def encode_command(command: Command) -> dict[str, Any]:
         case Reset():
             return {"kind": "reset"}
     raise ProtocolError(f"not a command: {command!r}")
+
+
+_MEASUREMENTS: dict[str, type[PositionFix] | type[FaceSighting] | type[MarkSighting]] = {
+    "position": PositionFix,
+    "face": FaceSighting,
+    "mark": MarkSighting,
+}
+
+
+def _encode_measurement(m: Measurement) -> dict[str, Any]:
+    kind = next(k for k, cls in _MEASUREMENTS.items() if isinstance(m, cls))
+    return {"kind": kind, **{f: getattr(m, f) for f in m.__dataclass_fields__}}
+
+
+def _decode_measurement(data: object) -> Measurement:
+    if not isinstance(data, dict):
+        raise ProtocolError("each measurement must be an object")
+    kind = data.get("kind")
+    cls = _MEASUREMENTS.get(kind) if isinstance(kind, str) else None
+    if cls is None:
+        raise ProtocolError(
+            f"unknown measurement kind {kind!r}; known: {', '.join(sorted(_MEASUREMENTS))}"
+        )
+    values = {}
+    for name in cls.__dataclass_fields__:
+        value = _number(data, name, optional=name == "age_s")
+        values[name] = 0.0 if value is None else value
+    return cls(**values)
 
 
 def _number(data: dict[str, Any], key: str, *, optional: bool = False) -> float | None:
@@ -71,7 +120,21 @@ def decode_command(data: object) -> Command:
     if kind == "line":
         d = _number(data, "distance_m")
         assert d is not None
-        return Line(d)
+        ref = data.get("reference")
+        if ref is None:
+            return Line(d)
+        if not isinstance(ref, dict):
+            raise ProtocolError("'reference' must be an object with x_m, y_m, heading_rad")
+        x, y, h = (_number(ref, k) for k in ("x_m", "y_m", "heading_rad"))
+        assert x is not None and y is not None and h is not None
+        return Line(d, Pose(x, y, h))
+    if kind == "fix":
+        items = data.get("measurements")
+        if not isinstance(items, list) or not items:
+            raise ProtocolError("'measurements' must be a non-empty list")
+        if len(items) > 16:
+            raise ProtocolError("at most 16 measurements in one fix")
+        return Fix(tuple(_decode_measurement(m) for m in items))
     if kind == "turn":
         a = _number(data, "angle_rad")
         assert a is not None

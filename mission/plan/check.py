@@ -16,7 +16,8 @@ import shapely
 
 from mission.plan.findings import Finding, Mark
 from mission.plan.geometry import ItemGeometry, NominalPose, footprint, trace_route
-from mission.plan.model import LineItem, Plan, StationItem, TurnItem, describe_item
+from mission.plan.landmarks import SightingParams, sight_problem, unfixed_axis
+from mission.plan.model import CheckItem, LineItem, Plan, StationItem, TurnItem, describe_item
 from vehicle.params import ControllerParams
 
 __all__ = ["CheckResult", "EstimateParams", "Summary", "Thing", "check_plan", "site_geometry"]
@@ -39,6 +40,8 @@ class EstimateParams:
     turn_error_m: float = 0.030  # paper: ±30 mm after a curve
     reversal_error_m: float = 0.020  # slack: about three times a line's error
     legs_travel_s: float = 3.0  # assumption: one leg stroke
+    check_error_m: float = 0.002  # after a landmark check: the robot's millimetre sightings
+    check_time_s: float = 10.0  # assumption: the robot sights its landmarks
     max_turns_between_stations: int = 2  # more is worth a warning (paper 3.1)
 
 
@@ -303,6 +306,7 @@ def check_plan(
             )
 
     findings += _station_findings(plan, items)
+    findings += _check_findings(plan, items, things)
     predicted = _accuracy_budget(plan, estimate)
     findings += _warnings(plan, predicted if desk_accuracy else {}, estimate)
 
@@ -382,6 +386,60 @@ def _station_findings(plan: Plan, items: list[ItemGeometry]) -> list[Finding]:
     return findings
 
 
+def _check_findings(plan: Plan, items: list[ItemGeometry], things: list[Thing]) -> list[Finding]:
+    """Each check names landmarks the site has, that the robot can measure from there,
+    and that fix the position in both axes."""
+    findings: list[Finding] = []
+    known = [lm.id for lm in plan.site.landmarks]
+    blockers = [(t.name, t.geometry) for t in things]
+    params = SightingParams()
+    for g in items:
+        item = g.item
+        if not isinstance(item, CheckItem):
+            continue
+        found = []
+        for landmark_id, mark in zip(item.landmarks, item.landmark_marks, strict=True):
+            landmark = plan.site.landmark(landmark_id)
+            if landmark is None:
+                hint = (
+                    f"the site's landmarks are {', '.join(known)}"
+                    if known
+                    else "the site has no landmarks: add them under site.landmarks"
+                )
+                findings.append(
+                    Finding.at(
+                        mark,
+                        "error",
+                        f"{describe_item(item)}: no landmark '{landmark_id}'; {hint}",
+                    )
+                )
+                continue
+            found.append(landmark)
+            problem = sight_problem(landmark, g.after.x_m, g.after.y_m, blockers, params)
+            if problem is not None:
+                findings.append(
+                    Finding.at(
+                        mark,
+                        "error",
+                        f"{describe_item(item)}: the robot cannot measure '{landmark_id}' from "
+                        f"({g.after.x_m:.2f}, {g.after.y_m:.2f}): {problem}",
+                    )
+                )
+        if found and len(found) == len(item.landmarks):
+            axis = unfixed_axis(found)
+            if axis is not None:
+                findings.append(
+                    Finding.at(
+                        item.mark,
+                        "warning",
+                        f"{describe_item(item)} measures no landmark across {axis}: the "
+                        f"position along {axis} stays as dead reckoning left it; add a face "
+                        "at right angles or a mark",
+                    )
+                )
+    return findings
+
+
 def _accuracy_budget(plan: Plan, e: EstimateParams) -> dict[str, float]:
     """First-order predicted error at each station (see :class:`EstimateParams`)."""
     var = 0.0
@@ -399,6 +457,8 @@ def _accuracy_budget(plan: Plan, e: EstimateParams) -> dict[str, float]:
             if last_direction < 0:
                 var += e.reversal_error_m**2  # turns drive forward: after a reverse, slack
             last_direction = 1.0
+        elif isinstance(item, CheckItem):
+            var = e.check_error_m**2
         else:
             out.setdefault(item.id, math.sqrt(var))
     return out
@@ -436,7 +496,7 @@ def _warnings(plan: Plan, predicted: dict[str, float], e: EstimateParams) -> lis
                     )
                 )
             last_direction = 1.0
-        else:
+        elif isinstance(item, StationItem):
             if turns_since > e.max_turns_between_stations:
                 findings.append(
                     Finding.at(
@@ -487,6 +547,8 @@ def _duration(plan: Plan, params: ControllerParams, e: EstimateParams) -> float:
                 + bias_wait
                 + hold
             )
+        elif isinstance(item, CheckItem):
+            total += e.check_time_s
         else:
             total += 2 * e.legs_travel_s + item.duration_s
     return total

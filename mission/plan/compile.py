@@ -11,13 +11,13 @@ from dataclasses import dataclass
 from typing import Literal
 
 from mission.plan.geometry import ItemGeometry, NominalPose
-from mission.plan.model import LineItem, Plan, RouteItem, StationItem, TurnItem
+from mission.plan.model import CheckItem, LineItem, Plan, RouteItem, StationItem, TurnItem
 from vehicle.commands import Command, LegsDown, LegsUp, Line, SetPose, Turn
 from vehicle.estimator import Pose
 
 __all__ = ["Step", "StepKind", "compile_plan"]
 
-StepKind = Literal["set_pose", "line", "turn", "legs_down", "work", "legs_up"]
+StepKind = Literal["set_pose", "line", "turn", "legs_down", "work", "legs_up", "check"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -30,6 +30,7 @@ class Step:
     pose_after: NominalPose
     item: RouteItem | None  # None for the opening set_pose
     station: StationItem | None = None
+    check: CheckItem | None = None
 
     def describe(self) -> str:
         match self.kind:
@@ -46,6 +47,9 @@ class Step:
             case "legs_down" | "legs_up":
                 assert self.station is not None
                 return f"{self.kind.replace('_', ' ')} at {self.station.id}"
+            case "check":
+                assert self.check is not None
+                return "check " + ", ".join(self.check.landmarks)
             case "work":
                 assert self.station is not None
                 label = self.station.work or "work"
@@ -70,6 +74,8 @@ def compile_plan(plan: Plan, items: list[ItemGeometry]) -> list[Step]:
             add("line", Line(item.distance_m), g)
         elif isinstance(item, TurnItem):
             add("turn", Turn(item.angle_rad, item.radius_m or plan.vehicle.turn_radius_m), g)
+        elif isinstance(item, CheckItem):
+            steps.append(Step(len(steps), "check", None, g.after, item, check=item))
         else:
             add("legs_down", LegsDown(), g, item)
             add("work", None, g, item)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from mission.plan.model import LineItem, Plan, RouteItem, StationItem, TurnItem
+from mission.plan.model import LineItem, Plan, RouteItem, TurnItem
 from vehicle.angles import wrap_angle
 from vehicle.params import GeometryParams
 
@@ -123,7 +123,7 @@ def trace_route(plan: Plan, geometry: GeometryParams) -> list[ItemGeometry]:
             length = float(np.sum(np.hypot(*np.diff(path, axis=0).T)))
             partial.append((item, before, pose, path, sag, length))
         else:
-            assert isinstance(item, StationItem)
+            # A station or a check: the vehicle stands.
             poses = np.array([[pose.x_m, pose.y_m, pose.heading_rad]])
             partial.append((item, before, pose, poses[:, :2], 0.0, 0.0))
         samples.append(poses)

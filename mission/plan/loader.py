@@ -18,6 +18,8 @@ from typing import TypeVar
 
 from mission.plan.findings import Finding, Mark
 from mission.plan.model import (
+    CheckItem,
+    Landmark,
     LineItem,
     Obstacle,
     Plan,
@@ -341,8 +343,16 @@ def _read_version(r: _Reader, node: Node) -> int:
 
 
 def _read_site(r: _Reader, node: Node) -> Site:
-    found = r.mapping(node, "site", ("boundary",), ("walls", "wall_thickness", "obstacles"))
+    found = r.mapping(
+        node, "site", ("boundary",), ("walls", "wall_thickness", "obstacles", "landmarks")
+    )
     bad = False
+    landmarks: tuple[Landmark, ...] = ()
+    if "landmarks" in found:
+        try:
+            landmarks = _read_landmarks(r, found["landmarks"][1])
+        except _Invalid:
+            bad = True
     boundary: tuple[tuple[float, float], ...] = ()
     walls: list[Wall] = []
     obstacles: list[Obstacle] = []
@@ -391,7 +401,59 @@ def _read_site(r: _Reader, node: Node) -> Site:
         walls=tuple(walls),
         wall_thickness_m=thickness,
         obstacles=tuple(obstacles),
+        landmarks=landmarks,
     )
+
+
+def _read_landmarks(r: _Reader, node: Node) -> tuple[Landmark, ...]:
+    """``site.landmarks``: wall faces (two points) and marks (one point), each with an id."""
+    out: list[Landmark] = []
+    bad = False
+    seen: dict[str, Landmark] = {}
+    for i, item in enumerate(r.sequence(node, "landmarks", max_items=MAX_POLYGON_POINTS)):
+        what = f"landmark {i + 1}"
+        try:
+            found = r.mapping(item, what, ("id",), ("face", "mark"))
+            landmark_id = r.text(found["id"][1], f"{what}: id", allow_numbers=True, max_len=64)
+            if ("face" in found) == ("mark" in found):
+                raise r.error(
+                    item.mark,
+                    f"{what} ('{landmark_id}') needs exactly one of 'face: [[x, y], [x, y]]' "
+                    "(two points on a wall face) or 'mark: [x, y]'",
+                )
+            if "face" in found:
+                points = r.points(found["face"][1], f"{what}: face", min_points=2)
+                if len(points) != 2:
+                    raise r.error(
+                        found["face"][1].mark,
+                        f"{what}: a face is two points on the wall face, not {len(points)}",
+                    )
+                if math.dist(points[0], points[1]) < 0.1:
+                    raise r.error(
+                        found["face"][1].mark,
+                        f"{what}: the face's two points are "
+                        f"{math.dist(points[0], points[1]) * 1000:.0f} mm apart; give points "
+                        "at least 0.1 m apart along the face",
+                    )
+                landmark = Landmark(landmark_id, "face", points, item.mark)
+            else:
+                point = r.point(found["mark"][1], f"{what}: mark")
+                landmark = Landmark(landmark_id, "mark", (point,), item.mark)
+        except _Invalid:
+            bad = True
+            continue
+        if landmark.id in seen:
+            bad = True
+            r.error(
+                item.mark,
+                f"landmark id '{landmark.id}' is used twice (first at line "
+                f"{seen[landmark.id].mark.line}): give each landmark its own id",
+            )
+        seen.setdefault(landmark.id, landmark)
+        out.append(landmark)
+    if bad:
+        raise _Invalid()
+    return tuple(out)
 
 
 def _read_obstacle(r: _Reader, node: Node, i: int) -> Obstacle:
@@ -466,7 +528,7 @@ def _read_start(r: _Reader, node: Node) -> StartPose:
     return StartPose(values["x"], values["y"], values["heading"], node.mark)
 
 
-_ROUTE_KINDS = ("line", "turn", "station")
+_ROUTE_KINDS = ("line", "turn", "station", "check")
 
 
 def _read_route(r: _Reader, node: Node) -> tuple[RouteItem, ...]:
@@ -488,13 +550,14 @@ def _read_route_item(r: _Reader, node: Node, i: int) -> RouteItem:
     if not isinstance(node, NodeMap):
         raise r.error(
             node.mark,
-            f"{what} must be one of 'line: ...', 'turn: ...' or 'station: ...', not {_kind(node)}",
+            f"{what} must be one of 'line: ...', 'turn: ...', 'station: ...' or 'check: ...', "
+            f"not {_kind(node)}",
         )
     if len(node.items) != 1:
         keys = ", ".join(f"'{k}'" for k, _, _ in node.items) or "none"
         raise r.error(
             node.mark,
-            f"{what} must have exactly one of 'line', 'turn', 'station'; "
+            f"{what} must have exactly one of 'line', 'turn', 'station', 'check'; "
             f"it has {keys} (start each item with its own '- ')",
         )
     key, key_mark, value = node.items[0]
@@ -509,7 +572,23 @@ def _read_route_item(r: _Reader, node: Node, i: int) -> RouteItem:
         return LineItem(distance, key_mark, i)
     if key == "turn":
         return _read_turn(r, value, key_mark, i, what)
+    if key == "check":
+        return _read_check(r, value, key_mark, i, what)
     return _read_station(r, value, key_mark, i, what)
+
+
+def _read_check(r: _Reader, node: Node, key_mark: Mark, i: int, what: str) -> CheckItem:
+    """``check: {landmarks: [A, B]}``: stop, measure the landmarks, correct the estimate."""
+    found = r.mapping(node, f"{what}: check", ("landmarks",), ())
+    if "landmarks" not in found:
+        raise _Invalid()
+    seq = r.sequence(found["landmarks"][1], f"{what}: check landmarks", min_items=1)
+    ids: list[str] = []
+    marks: list[Mark] = []
+    for k, item in enumerate(seq):
+        ids.append(r.text(item, f"{what}: check landmark {k + 1}", allow_numbers=True, max_len=64))
+        marks.append(item.mark)
+    return CheckItem(tuple(ids), tuple(marks), key_mark, i)
 
 
 def _read_direction(r: _Reader, node: Node, what: str) -> int:

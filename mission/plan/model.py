@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 from mission.plan.findings import Mark
 
 __all__ = [
+    "CheckItem",
+    "Landmark",
     "LineItem",
     "Obstacle",
     "Plan",
@@ -46,6 +48,21 @@ class Obstacle:
 
 
 @dataclass(frozen=True, slots=True)
+class Landmark:
+    """Something with known coordinates that the robot can measure from the vehicle.
+
+    A ``face`` is a wall face: the segment ``points[0]`` to ``points[1]`` on it (the
+    robot measures its distance and angle to the face's line). A ``mark`` is a point
+    (a plumb mark, a target plate): the robot measures where it is from the vehicle.
+    """
+
+    id: str
+    kind: str  # "face" or "mark"
+    points: tuple[Point, ...]
+    mark: Mark
+
+
+@dataclass(frozen=True, slots=True)
 class Site:
     """Where the vehicle may drive."""
 
@@ -54,6 +71,10 @@ class Site:
     walls: tuple[Wall, ...] = ()
     wall_thickness_m: float = 0.15
     obstacles: tuple[Obstacle, ...] = ()
+    landmarks: tuple[Landmark, ...] = ()
+
+    def landmark(self, landmark_id: str) -> Landmark | None:
+        return next((lm for lm in self.landmarks if lm.id == landmark_id), None)
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,7 +135,18 @@ class StationItem:
     duration_s: float = 0.0
 
 
-RouteItem = LineItem | TurnItem | StationItem
+@dataclass(frozen=True, slots=True)
+class CheckItem:
+    """The vehicle stops here and the robot measures the landmarks; the estimate is
+    corrected from them (with the improved controller's filter)."""
+
+    landmarks: tuple[str, ...]
+    landmark_marks: tuple[Mark, ...]
+    mark: Mark
+    index: int
+
+
+RouteItem = LineItem | TurnItem | StationItem | CheckItem
 
 
 @dataclass(frozen=True, slots=True)
@@ -148,4 +180,6 @@ def describe_item(item: RouteItem) -> str:
             what = f"turn {side}" + ("" if radius is None else f" at {radius:g} m")
         case StationItem(id=station_id):
             what = f"station {station_id}"
+        case CheckItem(landmarks=ids):
+            what = "check " + ", ".join(ids)
     return f"route item {item.index + 1} ({what}, line {item.mark.line})"

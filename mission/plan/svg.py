@@ -12,7 +12,8 @@ from html import escape
 import shapely
 
 from mission.plan.check import CheckResult
-from mission.plan.model import Plan, StationItem
+from mission.plan.landmarks import face_foot
+from mission.plan.model import CheckItem, Plan, StationItem
 
 __all__ = ["render_svg"]
 
@@ -157,6 +158,46 @@ def render_svg(
                     f'<path d="{c.path(thing.geometry)}" fill="none" stroke="#e0301e" '
                     'stroke-width="3"/>'
                 )
+    # Landmarks (purple: faces as bars, marks as crosses) and the checks that sight them.
+    for lm in plan.site.landmarks:
+        pts = [c.xy(x, y) for x, y in lm.points]
+        if lm.kind == "face":
+            (ax, ay), (bx, by) = pts
+            c.add(
+                f'<line x1="{ax:.1f}" y1="{ay:.1f}" x2="{bx:.1f}" y2="{by:.1f}" '
+                'stroke="#7b3fa0" stroke-width="5" stroke-linecap="round"/>'
+            )
+            lx, ly = (ax + bx) / 2, (ay + by) / 2
+        else:
+            lx, ly = pts[0]
+            c.add(
+                f'<path d="M{lx - 6:.1f},{ly - 6:.1f} L{lx + 6:.1f},{ly + 6:.1f} '
+                f'M{lx - 6:.1f},{ly + 6:.1f} L{lx + 6:.1f},{ly - 6:.1f}" stroke="#7b3fa0" '
+                'stroke-width="3"/>'
+            )
+        c.text(lx + 8, ly - 8, lm.id, size=11, anchor="start", fill="#7b3fa0")
+    for g in result.items:
+        if isinstance(g.item, CheckItem):
+            px, py = c.xy(g.after.x_m, g.after.y_m)
+            for landmark_id in g.item.landmarks:
+                lm = plan.site.landmark(landmark_id)
+                if lm is None:
+                    continue
+                if lm.kind == "face":
+                    tx, ty, _ = face_foot(lm, g.after.x_m, g.after.y_m)
+                else:
+                    tx, ty = lm.points[0]
+                qx, qy = c.xy(tx, ty)
+                c.add(
+                    f'<line x1="{px:.1f}" y1="{py:.1f}" x2="{qx:.1f}" y2="{qy:.1f}" '
+                    'stroke="#7b3fa0" stroke-width="1.2" stroke-dasharray="4 3"/>'
+                )
+            # The check's mark beside the point (a station often stands on it).
+            c.add(
+                f'<rect x="{px + 6:.1f}" y="{py + 6:.1f}" width="8" height="8" '
+                f'transform="rotate(45 {px + 10:.1f} {py + 10:.1f})" fill="#7b3fa0" '
+                'stroke="#222"/>'
+            )
     # Start and stations.
     sx, sy = c.xy(plan.start.x_m, plan.start.y_m)
     hd = plan.start.heading_rad
@@ -247,6 +288,15 @@ def render_svg(
         ('<circle cx="9" cy="6" r="6" fill="#2e8b3e" stroke="#222"/>', "station"),
         ('<circle cx="9" cy="6" r="6" fill="#d98c00" stroke="#222"/>', "station at risk"),
     ]
+    if plan.site.landmarks:
+        legend.append(
+            (
+                '<line x1="0" y1="6" x2="9" y2="6" stroke="#7b3fa0" stroke-width="4"/>'
+                '<line x1="11" y1="6" x2="18" y2="6" stroke="#7b3fa0" stroke-width="1.2" '
+                'stroke-dasharray="3 2"/>',
+                "landmark, sighted at a check",
+            )
+        )
     x = lx
     for symbol, label in legend:
         if x + 150 > w:

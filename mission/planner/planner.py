@@ -20,7 +20,7 @@ from mission.plan.check import CheckResult, check_plan, site_geometry
 from mission.plan.findings import Finding
 from mission.plan.geometry import trace_route
 from mission.plan.loader import parse_plan
-from mission.plan.model import LineItem, Plan, StationItem, TurnItem
+from mission.plan.model import CheckItem, LineItem, Plan, StationItem, TurnItem, describe_item
 from mission.planner.field import HEADING_UNITS, PlannerParams, SiteField, heading_index
 from mission.planner.leg import MIN_LINE_M, Leg, count_reversals
 from mission.planner.relax import LegCost, relax_leg
@@ -52,6 +52,8 @@ class Target:
     station: StationItem | None
     xy: tuple[float, float]
     headings: tuple[int, ...]
+    # Landmark checks made at the station before its work (each a list of landmark ids).
+    checks: tuple[tuple[str, ...], ...] = ()
 
     @property
     def name(self) -> str:
@@ -221,6 +223,7 @@ def _entries(legs: list[LegPlan]) -> tuple[list[RouteEntry], list[int]]:
                     lp.target.xy[0],
                     lp.target.xy[1],
                     leg.end_heading * math.pi / 2,
+                    lp.target.checks,
                 )
             )
             owner.append(k)
@@ -427,8 +430,18 @@ def _operator_legs(plan: Plan, field: SiteField) -> list[tuple[Leg, Target]]:
     radii: list[float] = []
     explicit: list[bool] = []
     open_line = False  # whether the current line slot already holds a line
+    checks: list[CheckItem] = []  # checks since the last move: they go with the station
     for g in items:
         item = g.item
+        if isinstance(item, CheckItem):
+            checks.append(item)
+            continue
+        if checks and not isinstance(item, StationItem):
+            raise PlanningError(
+                f"{describe_item(checks[0])} is not right before a station: the planner "
+                "changes the route between stations, so it keeps a check only where a "
+                "station follows it; move the check before a station or remove it"
+            )
         if isinstance(item, LineItem):
             if open_line:  # two moves in a row on one heading: keep both (a 0 "turn")
                 turns.append(0)
@@ -451,9 +464,18 @@ def _operator_legs(plan: Plan, field: SiteField) -> list[tuple[Leg, Target]]:
             leg = Leg(
                 start, heading, tuple(turns), tuple(radii), tuple(explicit), np.array(lengths)
             )
-            out.append((leg, Target(item, (float(at[0]), float(at[1])), (h,))))
+            target = Target(
+                item, (float(at[0]), float(at[1])), (h,), tuple(c.landmarks for c in checks)
+            )
+            out.append((leg, target))
+            checks = []
             start, heading = (float(at[0]), float(at[1])), h
             lengths, turns, radii, explicit, open_line = [0.0], [], [], [], False
+    if checks:
+        raise PlanningError(
+            f"{describe_item(checks[0])} ends the route after the last station: the "
+            "planner keeps a check only right before a station; remove it or move it"
+        )
     if turns or any(lengths):
         end = items[-1].after
         leg = Leg(start, heading, tuple(turns), tuple(radii), tuple(explicit), np.array(lengths))

@@ -37,6 +37,7 @@ class RouteStation:
     x_m: float
     y_m: float
     heading_rad: float
+    checks: tuple[tuple[str, ...], ...] = ()  # landmark checks right before the station
 
 
 RouteEntry = RouteLine | RouteTurn | RouteStation
@@ -67,7 +68,10 @@ def render_route(entries: list[RouteEntry], comment: str = "") -> str:
                     lines.append(f"  - turn: {side}")
                 else:
                     lines.append(f"  - turn: {{direction: {side}, radius: {_number(radius)}}}")
-            case RouteStation(station=s, x_m=x, y_m=y, heading_rad=h):
+            case RouteStation(station=s, x_m=x, y_m=y, heading_rad=h, checks=checks):
+                for ids in checks:
+                    names = ", ".join(_text(i) for i in ids)
+                    lines.append(f"  - check: {{landmarks: [{names}]}}")
                 at = s.at if s.at is not None else (x, y)
                 heading = round(math.degrees(h) / 90.0) * 90 % 360
                 parts = [

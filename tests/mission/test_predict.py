@@ -70,10 +70,7 @@ def test_prediction_agrees_with_runs_of_the_same_seeds(tmp_path):
         )
         assert result.exit_code == 0, result.output
         for st in json.loads(result.output)["stations"]:
-            n = nominal[st["id"]]
-            errors[st["id"]].append(
-                math.hypot(st["measured"]["x_m"] - n.x_m, st["measured"]["y_m"] - n.y_m)
-            )
+            errors[st["id"]].append(st["error_m"])  # the run's: estimated against measured
     for s in prediction.stations:
         measured = float(np.quantile(errors[s.id], 0.95))
         assert s.p95_error_m == pytest.approx(measured, rel=0.25), s.id

@@ -66,7 +66,7 @@ def test_units_of_the_runs_seeds_are_the_runs_vehicles():
         assert units.scale_l[k] == pytest.approx(
             unit.left_effective_diameter_m / unit.nominal_wheel_diameter_m
         )
-        assert units.bias[k] == unit.gyro_bias_radps
+        assert units.bias[k] == vehicle._bias  # with this power-up's own turn-on offset
 
 
 def test_an_ideal_vehicle_ends_where_the_mission_says():

@@ -207,7 +207,7 @@ def test_truth_is_not_in_the_readings():
         "estop_closed",
         "legs_up",
         "legs_down",
-        "external_fix",
+        "fixes",
     }
 
 

@@ -25,7 +25,7 @@ simulator's, so single runs differ; the distributions are the same
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -33,6 +33,7 @@ from vehicle.params import ControllerParams
 from vehicle.sim.profile import VehicleProfile
 
 __all__ = [
+    "BatchCheck",
     "BatchLine",
     "BatchRest",
     "BatchResult",
@@ -73,7 +74,19 @@ class BatchRest:
     mark: str | None = None
 
 
-BatchOp = BatchLine | BatchTurn | BatchRest
+@dataclass(frozen=True, slots=True)
+class BatchCheck:
+    """A landmark check at rest: each unit's estimate error in (x, y, Ω) becomes a draw
+    from ``covariance`` (3x3, row-major), the filter's posterior after the sightings.
+
+    This is the filter's update in the limit of a measurement much better than dead
+    reckoning, which the robot's millimetre sightings are.
+    """
+
+    covariance: tuple[float, ...]
+
+
+BatchOp = BatchLine | BatchTurn | BatchRest | BatchCheck
 
 
 @dataclass
@@ -147,7 +160,9 @@ def draw_units(profile: VehicleProfile, n: int, rng: np.random.Generator) -> Uni
         chi_per_dv=(chi_ref - 1.0) / p.expansion_ref_dv_mps,
         x_icr=p.icr_offset_m + t.icr_offset_m * z[7],
         gyro_scale=p.gyro_scale_error + t.gyro_scale_frac * z[8],
-        bias=p.gyro_bias_radps + t.gyro_bias_radps * z[9],
+        bias=p.gyro_bias_radps
+        + t.gyro_bias_radps * z[9]
+        + p.gyro_turn_on_bias_radps * rng.standard_normal(n),
         drift=p.gyro_drift_radps_per_s + t.gyro_drift_radps_per_s * z[10],
         half_slack_l=np.maximum(0.0, p.left_slack_m * (1 + t.slack_frac * z[11])) / 2,
         half_slack_r=np.maximum(0.0, p.right_slack_m * (1 + t.slack_frac * z[12])) / 2,
@@ -194,7 +209,7 @@ def units_from_seeds(seeds: range | list[int], profile: VehicleProfile) -> UnitA
     same slack and encoder counts at power-up (``PhysicalVehicle`` draws a block of
     normals, then the slack, then the counts, from the run's generator)."""
     from vehicle.sim.experiments import seeded_unit
-    from vehicle.sim.model import NORMALS_BLOCK
+    from vehicle.sim.model import NORMALS_BLOCK, turn_on_bias_offset
 
     profiles = []
     engagements = np.empty((len(seeds), 2))
@@ -204,7 +219,9 @@ def units_from_seeds(seeds: range | list[int], profile: VehicleProfile) -> UnitA
         rng.standard_normal(NORMALS_BLOCK)
         engagements[k] = rng.uniform(-1.0, 1.0, 2)
         phases[k] = rng.integers(0, unit.counts_per_turn, 2)
-        profiles.append(unit)
+        period_seed = int(rng.integers(0, 2**63))
+        offset = turn_on_bias_offset(unit, period_seed)
+        profiles.append(replace(unit, gyro_bias_radps=unit.gyro_bias_radps + offset))
     return units_of(profiles, engagements, phases)
 
 
@@ -264,6 +281,15 @@ class _Units:
         self.win_count = np.zeros(n, dtype=int)
         self.settle = round(params.gyro.rest_settle_s / params.nominal_period_s)
         self.steps = 0
+
+    def check(self, op: BatchCheck) -> None:
+        """The estimate after a landmark check (see :class:`BatchCheck`)."""
+        cov = np.array(op.covariance, dtype=float).reshape(3, 3)
+        root = np.linalg.cholesky(cov + 1e-18 * np.eye(3))
+        error = root @ self.rng.standard_normal((3, self.n))
+        self.ex = self.x + error[0]
+        self.ey = self.y + error[1]
+        self.eth = self.th + error[2]
 
     # --- the plant -------------------------------------------------------------------
 
@@ -457,7 +483,7 @@ class _Units:
             goal = np.full(n, abs(op.angle_rad))
             start_th = self.eth.copy()
             radius = op.radius_m
-            along, cross = p.geometry.turn_displacement_m(radius)
+            along, cross = p.geometry.turn_displacement_m(radius, 1 if op.angle_rad >= 0 else -1)
             curve_out, curve_last = np.zeros(n), np.zeros(n)
             cp = p.curve
             curve_limit = 4.0 * cp.cruise_rate_radps
@@ -610,7 +636,9 @@ def simulate_batch(
     truth: dict[str, np.ndarray] = {}
     estimate: dict[str, np.ndarray] = {}
     for op in ops:
-        if isinstance(op, BatchRest):
+        if isinstance(op, BatchCheck):
+            u.check(op)
+        elif isinstance(op, BatchRest):
             if op.mark is not None:
                 truth[op.mark] = np.column_stack([u.x, u.y, u.th])
                 estimate[op.mark] = np.column_stack([u.ex, u.ey, u.eth])

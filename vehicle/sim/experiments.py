@@ -8,8 +8,8 @@ the slack-taken-up and slack-present runs of index k drive the same unit.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -18,7 +18,7 @@ from vehicle.commands import Command, Line, SetPose, Turn
 from vehicle.controller import Controller
 from vehicle.estimator import Pose
 from vehicle.params import ControllerParams
-from vehicle.sim.loop import TruePose, run_commands
+from vehicle.sim.loop import StepObserver, TruePose, run_commands
 from vehicle.sim.model import PhysicalVehicle
 from vehicle.sim.profile import VehicleProfile, paper_profile
 
@@ -31,6 +31,8 @@ __all__ = [
     "child_seed",
     "paper_table",
     "run_experiment",
+    "run_rng",
+    "systematic_only",
     "umbmark",
 ]
 
@@ -139,6 +141,17 @@ def seeded_unit(
     return unit, np.random.default_rng(child_seed(root, 1 + resumes))
 
 
+_STREAMS = {"robot": 1000, "total_station": 2000}
+
+
+def run_rng(seed: int, purpose: str, resumes: int = 0) -> np.random.Generator:
+    """A generator of run ``seed`` for one more noise source (``"robot"``'s sightings,
+    the ``"total_station"``'s fixes): its own stream, so that adding it leaves the
+    vehicle's noise as it was."""
+    root = np.random.SeedSequence(seed)
+    return np.random.default_rng(child_seed(root, _STREAMS[purpose] + resumes))
+
+
 def _relative(pose: TruePose, origin: TruePose) -> TruePose:
     """``pose`` in the frame of ``origin``."""
     c, s = math.cos(origin.heading_rad), math.sin(origin.heading_rad)
@@ -155,15 +168,18 @@ def run_experiment(
     seed_sequence: np.random.SeedSequence,
     profile: VehicleProfile | None = None,
     controller_params: ControllerParams | None = None,
+    unit_seed: int | None = None,
 ) -> RunOutcome:
     """Drive ``commands`` from rest with one unit of ``profile``; errors in the start frame.
 
     With ``take_up_slack`` the vehicle first drives ``TAKE_UP_M`` forward and the
     operator sets the pose to (0, 0, 0°) there, as the paper did; the truth is
-    measured from where the vehicle then stands.
+    measured from where the vehicle then stands. The unit is the run's own, or the
+    one drawn from ``unit_seed`` (as ``seeded_unit`` draws it) when given.
     """
     profile = profile or paper_profile()
-    unit = profile.sample_unit(np.random.default_rng(child_seed(seed_sequence, 0)))
+    unit_root = seed_sequence if unit_seed is None else np.random.SeedSequence(unit_seed)
+    unit = profile.sample_unit(np.random.default_rng(child_seed(unit_root, 0)))
     vehicle = PhysicalVehicle(unit, np.random.default_rng(child_seed(seed_sequence, 1)))
     controller = Controller(controller_params or ControllerParams())
     periods = vehicle.periods()
@@ -212,6 +228,7 @@ def paper_table(
     profile: VehicleProfile | None = None,
     controller_params: ControllerParams | None = None,
     experiments: Sequence[str] = ("linear", "curve", "fig3"),
+    unit_seed: int | None = None,
 ) -> list[ExperimentSummary]:
     """Each experiment ``runs`` times, slack taken up and present, on seeded units."""
     root = np.random.SeedSequence(seed)
@@ -225,6 +242,7 @@ def paper_table(
                     seed_sequence=child_seed(root, k),
                     profile=profile,
                     controller_params=controller_params,
+                    unit_seed=unit_seed,
                 )
                 for k in range(runs)
             ]
@@ -258,15 +276,31 @@ def _square(side_m: float, clockwise: bool, controller_params: ControllerParams)
     close the loop, back at the start with the start heading.
     """
     radius = controller_params.curve.radius_m
-    along, cross = controller_params.geometry.turn_displacement_m(radius)
+    side = -1 if clockwise else 1
+    along, cross = controller_params.geometry.turn_displacement_m(radius, side)
     line = side_m - along - cross
     if line <= 0:
         raise ValueError(f"a {side_m} m square is too small for turns of {along + cross:.2f} m")
-    angle = -math.pi / 2 if clockwise else math.pi / 2
+    angle = side * math.pi / 2
     commands: list[Command] = []
     for _ in range(4):
         commands += [Line(line), Turn(angle)]
     return commands
+
+
+def systematic_only(unit: VehicleProfile) -> VehicleProfile:
+    """``unit`` with its random and time-varying error sources off (gyro noise, bias
+    walk and drift, loop jitter): what is left of its errors is systematic."""
+    return replace(
+        unit,
+        gyro_noise_radps=0.0,
+        gyro_bias_walk_radps_per_sqrt_s=0.0,
+        gyro_drift_radps_per_s=0.0,
+        period_jitter_s=0.0,
+    )
+
+
+LapHooks = tuple[Callable[[int], StepObserver], Callable[[int, float, TruePose], None]]
 
 
 def umbmark(
@@ -276,24 +310,51 @@ def umbmark(
     profile: VehicleProfile | None = None,
     controller_params: ControllerParams | None = None,
     laps: int = 5,
+    unit_seed: int | None = None,
+    systematic: bool = False,
+    hooks: LapHooks | None = None,
 ) -> UmbmarkResult:
-    """Five laps each way of a ``side_m`` square with one unit; errors and corrections."""
+    """Five laps each way of a ``side_m`` square with one unit; errors and corrections.
+
+    The unit is drawn from ``unit_seed`` (default ``seed``), the laps' noise from
+    ``seed``, so that one unit can be driven again with other noise. ``systematic``
+    switches the unit's random errors off (:func:`systematic_only`). ``hooks`` are a
+    step observer for each lap and a callback with the true pose after each command
+    (for logs that ``trackpilot calibrate`` reads).
+    """
     params = controller_params or ControllerParams()
     profile = profile or paper_profile()
     root = np.random.SeedSequence(seed)
-    unit = profile.sample_unit(np.random.default_rng(child_seed(root, 0)))
+    unit_root = np.random.SeedSequence(seed if unit_seed is None else unit_seed)
+    unit = profile.sample_unit(np.random.default_rng(child_seed(unit_root, 0)))
+    if systematic:
+        unit = systematic_only(unit)
     runs = [child_seed(root, 1 + k) for k in range(2 * laps)]
     errors: dict[bool, list[tuple[float, float]]] = {True: [], False: []}
     for k, clockwise in enumerate([True] * laps + [False] * laps):
         vehicle = PhysicalVehicle(unit, np.random.default_rng(runs[k]), slack_engagement=(1, 1))
         controller = Controller(params)
-        result = run_commands(
-            controller, vehicle, _square(side_m, clockwise, params), periods=vehicle.periods()
-        )
-        if not result.completed:
-            raise RuntimeError(f"UMBmark lap {k + 1} did not complete: {result.reason}")
-        # The controller believes it is back at (0, 0, 0°): the truth is the error.
-        errors[clockwise].append((vehicle.truth.x_m, vehicle.truth.y_m))
+        periods = vehicle.periods()
+        observer = hooks[0](k) if hooks is not None else None
+        time_s = 0.0
+        for command in _square(side_m, clockwise, params):
+            result = run_commands(
+                controller,
+                vehicle,
+                [command],
+                periods=periods,
+                observer=observer,
+                start_time_s=time_s,
+            )
+            if not result.completed:
+                raise RuntimeError(f"UMBmark lap {k + 1} did not complete: {result.reason}")
+            time_s = result.time_s
+            if hooks is not None:
+                hooks[1](k, time_s, vehicle.truth)
+        # The return error: where the vehicle is against where its dead reckoning says
+        # (near the start: the square closes in the estimate, up to the stop errors).
+        est = controller.pose
+        errors[clockwise].append((vehicle.truth.x_m - est.x_m, vehicle.truth.y_m - est.y_m))
     cw = np.mean(errors[True], axis=0)
     ccw = np.mean(errors[False], axis=0)
     e_max = max(float(np.hypot(*cw)), float(np.hypot(*ccw)))

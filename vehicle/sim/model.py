@@ -27,8 +27,9 @@ import numpy as np
 from vehicle.io import Outputs, Readings
 from vehicle.sim.loop import TruePose
 from vehicle.sim.profile import SlipRegion, VehicleProfile, paper_profile
+from vehicle.sim.total_station import TotalStation
 
-__all__ = ["FaultKind", "InjectedFault", "PhysicalVehicle"]
+__all__ = ["FaultKind", "InjectedFault", "PhysicalVehicle", "turn_on_bias_offset"]
 
 
 class FaultKind(Enum):
@@ -65,6 +66,16 @@ class InjectedFault:
 NORMALS_BLOCK = _BLOCK = 4096  # random numbers come in blocks: one numpy call per 4096
 
 
+def turn_on_bias_offset(profile: VehicleProfile, period_seed: int) -> float:
+    """This power-up's deviation of the gyro's turn-on bias from the unit's (a gyro does
+    not come up with the same bias twice), from its own stream: drawing it does not
+    shift the vehicle's other noise."""
+    sigma = profile.gyro_turn_on_bias_radps
+    if not sigma:
+        return 0.0
+    return sigma * float(np.random.default_rng([period_seed, 1]).standard_normal())
+
+
 class _Draws:
     """Random numbers from a generator, drawn in blocks (one numpy call per block)."""
 
@@ -99,6 +110,7 @@ class PhysicalVehicle:
         pose: TruePose | None = None,
         slack_engagement: tuple[float, float] | None = None,
         faults: Sequence[InjectedFault] = (),
+        total_station: TotalStation | None = None,
     ) -> None:
         """``slack_engagement`` per track in [-1, 1]: +1 is taken up forward, -1 backward.
 
@@ -127,11 +139,12 @@ class PhysicalVehicle:
         self._omega = 0.0
         self._phase_counts = [float(v) for v in self._rng.integers(0, p.counts_per_turn, 2)]
         self._period_seed = int(self._rng.integers(0, 2**63))
-        self._bias = p.gyro_bias_radps
+        self._bias = p.gyro_bias_radps + turn_on_bias_offset(p, self._period_seed)
         self._outputs = Outputs.safe()
         self._legs_travel = 0.0  # 0 up, 1 down
         self.estop_closed = True
         self._faults = list(faults)
+        self.total_station = total_station
         self._active: set[FaultKind] = set()
         self._frozen_counts: dict[str, int] = {}
         self._frozen_gyro: float | None = None
@@ -224,6 +237,7 @@ class PhysicalVehicle:
         down = self._legs_travel >= 1.0
         if self._faults:
             volts, up, down = self._faulty_gyro_and_legs(volts, up, down)
+        station = self.total_station
         return Readings(
             left_counts=counts[0],
             right_counts=counts[1],
@@ -231,6 +245,7 @@ class PhysicalVehicle:
             estop_closed=self.estop_closed and FaultKind.ESTOP_OPEN not in self._active,
             legs_up=up,
             legs_down=down,
+            fixes=() if station is None else station.read(self._time_s, self._x, self._y),
         )
 
     def _faulty_gyro_and_legs(self, volts: float, up: bool, down: bool) -> tuple[float, bool, bool]:

@@ -83,6 +83,8 @@ class VehicleProfile:
     gyro_full_scale_rate_radps: float = math.radians(50.0)
     gyro_scale_error: float = 0.0
     gyro_bias_radps: float = math.radians(0.3)
+    # Power-up to power-up: the bias a gyro comes up with varies around the unit's.
+    gyro_turn_on_bias_radps: float = 0.0
     gyro_drift_radps_per_s: float = 0.0  # bias drift rate; the paper saw 1.98 °/s per hour
     gyro_bias_walk_radps_per_sqrt_s: float = math.radians(0.002)  # bias instability
     gyro_noise_radps: float = math.radians(0.02)  # white noise, σ of one 50 ms sample
@@ -128,6 +130,8 @@ def paper_profile() -> VehicleProfile:
     """The ``paper`` profile: calibrated against the paper's results (docs/simulator.md)."""
     return VehicleProfile(
         name="paper",
+        # Assumption: about one step of the 12-bit A/D (0.05 °/s) from power-up to power-up.
+        gyro_turn_on_bias_radps=math.radians(0.05),
         tolerances=Tolerances(
             wheel_diameter_frac=0.003,
             wheel_diameter_diff_frac=0.002,
@@ -154,6 +158,7 @@ def ideal_profile() -> VehicleProfile:
         expansion_ref=1.0,
         icr_offset_m=0.0,
         gyro_bias_radps=0.0,
+        gyro_turn_on_bias_radps=0.0,
         gyro_drift_radps_per_s=0.0,
         gyro_bias_walk_radps_per_sqrt_s=0.0,
         gyro_noise_radps=0.0,

@@ -1,0 +1,120 @@
+"""Does calibration remove the systematic error? UMBmark and Fig. 3, before and after (not a test).
+
+For each unit: the calibration laps (``trackpilot sim umbmark --side 10 --out``, one
+noise seed) are calibrated (``trackpilot calibrate``); then the 4 m UMBmark is
+driven with other noise, ``--laps`` each way, with the drawing's parameters and with
+the calibration. E_max,syst is the larger distance of the two centroids of the
+return errors (Borenstein & Feng). Five laps each way, as in the original, cannot
+resolve a few millimetres on this vehicle: one lap's random error is about 40 mm,
+so the centroid of N laps carries 40/√N mm of noise; the default 200 laps bring
+that to about 3 mm. Then the paper's Fig. 3 move (1.5 m line, 90° turn, slack
+present) with the improved controller, ``--fig3-runs`` times on the unit, without and
+with the calibration. Prints JSON; the goals (issue 8): the UMBmark ratio at least
+10, Fig. 3's p95 at most 25 mm.
+
+    python benchmarks/calibration_umbmark.py [--units 7 8 9] [--laps 200]
+        [--calibration-laps 50] [--fig3-runs 100]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+from mission.calibrate import fit_calibration
+from mission.odometry_log import OdometryLog, load_runs
+from vehicle.calibration import VehicleCalibration, apply_calibration
+from vehicle.params import ControllerParams, improved_params
+from vehicle.sim.experiments import paper_table, umbmark
+
+
+def calibrate_unit(unit: int, laps: int, tmp: Path) -> VehicleCalibration:
+    params = ControllerParams()
+    logs: dict[int, OdometryLog] = {}
+
+    def observer(k: int):
+        log = logs.setdefault(k, OdometryLog(params))
+        return lambda t, _r, status, _o: log.observe(t, status)
+
+    def measured(k: int, t: float, truth) -> None:
+        logs[k].measured(t, (truth.x_m, truth.y_m, truth.heading_rad))
+
+    umbmark(seed=1, unit_seed=unit, side_m=10.0, laps=laps, hooks=(observer, measured))
+    paths = []
+    for k, log in logs.items():
+        path = tmp / f"u{unit}-lap{k}.npz"
+        log.write(path)
+        paths.append(path)
+    fit = fit_calibration(load_runs(paths), VehicleCalibration.of(params))
+    return fit.calibration
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--units", type=int, nargs="+", default=[7, 8, 9])
+    parser.add_argument("--laps", type=int, default=200)
+    parser.add_argument("--calibration-laps", type=int, default=50)
+    parser.add_argument("--fig3-runs", type=int, default=100)
+    args = parser.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for unit in args.units:
+            began = time.perf_counter()
+            cal = calibrate_unit(unit, args.calibration_laps, Path(tmp))
+            before = umbmark(seed=2, unit_seed=unit, laps=args.laps)
+            after = umbmark(
+                seed=2,
+                unit_seed=unit,
+                laps=args.laps,
+                controller_params=apply_calibration(ControllerParams(), cal),
+            )
+            fig3 = {}
+            for name, params in (
+                ("before", ControllerParams(improved=improved_params())),
+                ("after", apply_calibration(ControllerParams(improved=improved_params()), cal)),
+            ):
+                (present,) = [
+                    s
+                    for s in paper_table(
+                        runs=args.fig3_runs,
+                        seed=3,
+                        controller_params=params,
+                        experiments=("fig3",),
+                        unit_seed=unit,
+                    )
+                    if s.slack == "present"
+                ]
+                fig3[name] = round(present.position_error_p95_m * 1000, 1)
+            rows.append(
+                {
+                    "unit": unit,
+                    "e_max_syst_before_mm": round(before.e_max_syst_m * 1000, 1),
+                    "e_max_syst_after_mm": round(after.e_max_syst_m * 1000, 1),
+                    "ratio": round(before.e_max_syst_m / after.e_max_syst_m, 1),
+                    "fig3_present_p95_before_mm": fig3["before"],
+                    "fig3_present_p95_after_mm": fig3["after"],
+                    "seconds": round(time.perf_counter() - began, 1),
+                }
+            )
+            print(json.dumps(rows[-1]), flush=True)
+    ratios = [r["ratio"] for r in rows]
+    print(
+        json.dumps(
+            {
+                "laps_each_way": args.laps,
+                "calibration_laps_each_way": args.calibration_laps,
+                "units": rows,
+                "ratio_min": min(ratios),
+                "at_least_10x": all(r >= 10 for r in ratios),
+                "fig3_after_max_mm": max(r["fig3_present_p95_after_mm"] for r in rows),
+                "fig3_at_most_25_mm": all(r["fig3_present_p95_after_mm"] <= 25 for r in rows),
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,249 @@
+"""``trackpilot calibrate``: a unit's systematic parameters from runs with measured poses.
+
+Each run's odometry log (``mission.odometry_log``) is replayed through the
+estimator's equations with candidate parameters: the tracks' distances scaled by
+each track's effective diameter (eq. 1), eq. (11)'s heading with the track
+distance, the gyro's rate divided by its scale (eq. 17), the turn's R_x, R_y
+(eq. 15-16). The parameters that bring the replayed poses closest to the measured
+ones (weighted least squares, Levenberg-Marquardt, with a weak prior towards the
+drawing's values so that what the runs do not show stays as drawn) are the
+calibration. This is Borenstein & Feng's idea (UMBmark: measure the return error,
+infer the systematic parameters) made general: any runs with measured poses —
+UMBmark squares, or missions whose stations were measured — contribute, each
+measurement with what it says about each parameter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mission.odometry_log import OdometryRun
+from vehicle.calibration import VehicleCalibration
+
+__all__ = ["CalibrationFit", "FitError", "fit_calibration", "replay"]
+
+NAMES = (
+    "left_wheel_diameter_m",
+    "right_wheel_diameter_m",
+    "track_distance_m",
+    "turn_along_ratio",
+    "turn_cross_ratio",
+    "right_turn_along_ratio",
+    "right_turn_cross_ratio",
+    "gyro_scale",
+    "gyro_drift_radps_per_s",
+)
+# The prior's 1σ: what a unit may differ from the drawing by, relative to the drawing's
+# value, or at least the absolute one (the drift's drawing value is 0).
+PRIOR_REL = np.array([0.02, 0.02, 0.02, 0.10, 0.10, 0.10, 0.10, 0.02, 0.0])
+PRIOR_ABS = np.array([0, 0, 0, 0, 0, 0, 0, 0, math.radians(4.0) / 3600.0])
+POSITION_SIGMA_M = 0.005  # what one measured pose is worth: the runs' random error
+HEADING_SIGMA_RAD = math.radians(0.3)
+MAX_TIME_GAP_S = 0.2  # a measurement this far from any logged step is not matched
+
+
+class FitError(Exception):
+    """The runs cannot calibrate anything; the message says why."""
+
+
+def _vector(cal: VehicleCalibration) -> np.ndarray:
+    return np.array([getattr(cal, n) for n in NAMES])
+
+
+def replay(run: OdometryRun, theta: np.ndarray) -> np.ndarray:
+    """The estimator's poses (n, 3) after each logged step, with parameters ``theta``."""
+    s = run.steps
+    meta = run.meta
+    dl, dr, track, along_l, cross_l, along_r, cross_r, scale, drift = theta
+    left = s[:, 2] * (dl / meta["left_wheel_diameter_m"])
+    right = s[:, 3] * (dr / meta["right_wheel_diameter_m"])
+    # The logged bias was estimated on the rate divided by the run's own scale and
+    # carried forward with the run's own drift.
+    age = s[:, 12]
+    window_bias = s[:, 5] - meta.get("gyro_drift_radps_per_s", 0.0) * age
+    rate = (s[:, 4] - window_bias * meta["gyro_scale"]) / scale - drift * age
+    mode = s[:, 6].astype(int)
+    signed = s[:, 7]  # + left, - right
+    radius = np.abs(signed)
+    along = np.where(signed < 0, along_r, along_l)
+    cross = np.where(signed < 0, cross_r, cross_l)
+    reset = s[:, 8] > 0.5
+    reset[0] = True
+    dtheta = np.where(mode == 0, (right - left) / track, rate * s[:, 1])
+    # Segments between resets: each starts from the logged estimate there.
+    seg = np.cumsum(reset) - 1
+    starts = np.flatnonzero(reset)
+    heading0 = s[starts, 11]
+    cum = np.cumsum(dtheta)
+    base = np.concatenate([[0.0], cum])[starts]  # cumsum before each segment's first step
+    heading_after = heading0[seg] + cum - base[seg]
+    heading_before = heading_after - dtheta
+    # Curves: each run of curve steps turns in the frame of its start heading.
+    curve = mode == 1
+    first = curve & ~np.concatenate([[False], curve[:-1]]) | (curve & reset)
+    curve_id = np.cumsum(first) - 1
+    curve_start = heading_before[first]
+    start = curve_start[np.maximum(curve_id, 0)]
+    phi = heading_after - start
+    step = np.abs(dtheta)
+    d_along = step * along * radius * np.cos(phi)
+    d_cross = step * cross * radius * np.sin(phi)
+    ds = 0.5 * (left + right)
+    dx = np.where(
+        mode == 0,
+        ds * np.cos(heading_after),
+        np.where(curve, np.cos(start) * d_along - np.sin(start) * d_cross, 0.0),
+    )
+    dy = np.where(
+        mode == 0,
+        ds * np.sin(heading_after),
+        np.where(curve, np.sin(start) * d_along + np.cos(start) * d_cross, 0.0),
+    )
+    out = np.empty((len(s), 3))
+    for k, key in enumerate((dx, dy)):
+        c = np.cumsum(key)
+        b = np.concatenate([[0.0], c])[starts]
+        out[:, k] = s[starts, 9 + k][seg] + c - b[seg]
+    out[:, 2] = heading_after
+    return out
+
+
+@dataclass
+class CalibrationFit:
+    calibration: VehicleCalibration
+    before: VehicleCalibration
+    sigma: dict[str, float]  # 1σ of each estimate
+    determined: dict[str, bool]  # whether the runs (not the prior) set it
+    measurements: int
+    rms_before_m: float  # position residual RMS with the drawing's parameters
+    rms_after_m: float
+
+    def report(self) -> dict[str, object]:
+        return {
+            "measurements": self.measurements,
+            "position_rms_before_m": round(self.rms_before_m, 5),
+            "position_rms_after_m": round(self.rms_after_m, 5),
+            "parameters": {
+                n: {
+                    "before": round(getattr(self.before, n), 7),
+                    "after": round(getattr(self.calibration, n), 7),
+                    "sigma": round(self.sigma[n], 7),
+                    "determined_by_runs": self.determined[n],
+                }
+                for n in NAMES
+            },
+        }
+
+
+def _matches(run: OdometryRun) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the logged steps at the measured times, and the measurements."""
+    times = run.steps[:, 0]
+    if not len(times) or not len(run.measured):
+        return np.zeros(0, dtype=int), np.zeros((0, 4))
+    idx = np.clip(np.searchsorted(times, run.measured[:, 0]), 0, len(times) - 1)
+    prev = np.clip(idx - 1, 0, len(times) - 1)
+    idx = np.where(
+        np.abs(times[prev] - run.measured[:, 0]) < np.abs(times[idx] - run.measured[:, 0]),
+        prev,
+        idx,
+    )
+    ok = np.abs(times[idx] - run.measured[:, 0]) <= MAX_TIME_GAP_S
+    return idx[ok], run.measured[ok]
+
+
+def _anchored(run: OdometryRun, idx: np.ndarray, measured: np.ndarray) -> OdometryRun:
+    """``run`` replayed from each measured pose (with a heading) onwards: each residual
+    then says what its own stretch (a line, a turn) did, not what all before it did."""
+    steps = run.steps.copy()
+    for i, (_, x, y, heading) in zip(idx.tolist(), measured.tolist(), strict=True):
+        if math.isfinite(heading) and i + 1 < len(steps):
+            steps[i + 1, 8] = 1.0
+            steps[i + 1, 9:12] = (x, y, _unwrap_near(heading, steps[i + 1, 11]))
+    return OdometryRun(run.path, steps, run.measured, run.meta)
+
+
+def _unwrap_near(angle: float, reference: float) -> float:
+    return reference + math.remainder(angle - reference, 2 * math.pi)
+
+
+def fit_calibration(runs: list[OdometryRun], before: VehicleCalibration) -> CalibrationFit:
+    """The calibration that best explains the measured poses (see the module docstring)."""
+    matched = [(run, *_matches(run)) for run in runs]
+    matched = [(_anchored(run, idx, meas), idx, meas) for run, idx, meas in matched]
+    count = sum(len(i) for _, i, _ in matched)
+    if count == 0:
+        raise FitError(
+            "no measured pose in these runs: calibration needs runs whose poses were "
+            "measured (simulated runs measure every station; `trackpilot sim umbmark --out` "
+            "every lap's return; a real run needs a surveyor's measurements.json)"
+        )
+    theta0 = _vector(before)
+    prior_sigma = np.maximum(PRIOR_REL * np.abs(theta0), PRIOR_ABS)
+
+    def residuals(theta: np.ndarray) -> np.ndarray:
+        parts = []
+        for run, idx, meas in matched:
+            if not len(idx):
+                continue
+            pose = replay(run, theta)[idx]
+            parts.append((pose[:, 0] - meas[:, 1]) / POSITION_SIGMA_M)
+            parts.append((pose[:, 1] - meas[:, 2]) / POSITION_SIGMA_M)
+            heading = meas[:, 3]
+            known = np.isfinite(heading)
+            diff = np.remainder(pose[known, 2] - heading[known] + math.pi, 2 * math.pi) - math.pi
+            parts.append(diff / HEADING_SIGMA_RAD)
+        parts.append((theta - theta0) / prior_sigma)
+        return np.concatenate(parts)
+
+    def position_rms(theta: np.ndarray) -> float:
+        total, n = 0.0, 0
+        for run, idx, meas in matched:
+            if len(idx):
+                pose = replay(run, theta)[idx]
+                total += float(np.sum((pose[:, :2] - meas[:, 1:3]) ** 2))
+                n += len(idx)
+        return math.sqrt(total / n)
+
+    theta = theta0.copy()
+    damping = 1e-3
+    cost = float(np.sum(residuals(theta) ** 2))
+    jac = np.zeros((0, len(NAMES)))
+    for _ in range(50):
+        r = residuals(theta)
+        jac = np.empty((len(r), len(NAMES)))
+        for k in range(len(NAMES)):
+            h = 1e-7 * max(abs(theta[k]), 1e-3)
+            up, down = theta.copy(), theta.copy()
+            up[k] += h
+            down[k] -= h
+            jac[:, k] = (residuals(up) - residuals(down)) / (2 * h)
+        normal = jac.T @ jac
+        gradient = jac.T @ r
+        improved = False
+        while damping < 1e9:
+            step = np.linalg.solve(normal + damping * np.diag(np.diag(normal)), -gradient)
+            trial = theta + step
+            trial_cost = float(np.sum(residuals(trial) ** 2))
+            if trial_cost < cost:
+                theta, cost = trial, trial_cost
+                damping = max(damping / 10, 1e-9)
+                improved = True
+                break
+            damping *= 10
+        if not improved or np.all(np.abs(step) <= 1e-10 * np.maximum(np.abs(theta), 1e-6)):
+            break
+    covariance = np.linalg.inv(jac.T @ jac)
+    sigma = np.sqrt(np.diag(covariance))
+    values = dict(zip(NAMES, theta.tolist(), strict=True))
+    return CalibrationFit(
+        calibration=VehicleCalibration(**values),
+        before=before,
+        sigma=dict(zip(NAMES, sigma.tolist(), strict=True)),
+        determined={n: bool(sigma[k] < 0.5 * prior_sigma[k]) for k, n in enumerate(NAMES)},
+        measurements=count,
+        rms_before_m=position_rms(theta0),
+        rms_after_m=position_rms(theta),
+    )

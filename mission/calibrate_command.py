@@ -1,0 +1,101 @@
+"""``trackpilot calibrate RUN_DIR...``: estimate a unit's systematic parameters."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+from mission.calibrate import NAMES, FitError, fit_calibration
+from mission.odometry_log import LogError, load_runs
+from vehicle.calibration import CalibrationError, VehicleCalibration
+from vehicle.params import ControllerParams
+
+_err = Console(stderr=True, soft_wrap=True)
+_out = Console(soft_wrap=True)
+
+_UNITS = {
+    "left_wheel_diameter_m": ("mm", 1000.0),
+    "right_wheel_diameter_m": ("mm", 1000.0),
+    "track_distance_m": ("mm", 1000.0),
+    "turn_along_ratio": ("", 1.0),
+    "turn_cross_ratio": ("", 1.0),
+    "right_turn_along_ratio": ("", 1.0),
+    "right_turn_cross_ratio": ("", 1.0),
+    "gyro_scale": ("", 1.0),
+    "gyro_drift_radps_per_s": ("°/s per h", math.degrees(1.0) * 3600.0),
+}
+
+
+def calibrate(
+    runs: Annotated[
+        list[Path],
+        typer.Argument(
+            help="Run directories (or odometry .npz files) with measured poses.",
+            show_default=False,
+        ),
+    ],
+    output: Annotated[
+        Path,
+        typer.Option(
+            "--output", "-o", help="Write the calibration here (JSON).", show_default=False
+        ),
+    ],
+    start: Annotated[
+        Path | None,
+        typer.Option(
+            help="Start from this calibration instead of the drawing's values.",
+            show_default=False,
+        ),
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON.")] = False,
+) -> None:
+    """Estimate the effective wheel diameters, track distance, R_x/R_y of left and right
+    turns and the gyro scale from runs with measured poses."""
+    try:
+        logs = load_runs(runs)
+        before = (
+            VehicleCalibration.load(start)
+            if start is not None
+            else VehicleCalibration.of(ControllerParams())
+        )
+        fit = fit_calibration(logs, before)
+    except (LogError, FitError, CalibrationError) as exc:
+        _err.print(f"error: {exc}", markup=False, highlight=False)
+        raise typer.Exit(1) from None
+    report = fit.report()
+    report["runs"] = [str(r.path) for r in logs]
+    try:
+        fit.calibration.save(output, {"fit": report})
+    except OSError as exc:
+        _err.print(f"error: cannot write {output}: {exc.strerror or exc}", markup=False)
+        raise typer.Exit(2) from None
+    if as_json:
+        typer.echo(json.dumps({**report, "output": str(output)}))
+        return
+    _out.print(
+        f"{len(logs)} logs, {fit.measurements} measured poses; position residual RMS "
+        f"{fit.rms_before_m * 1000:.1f} mm with the drawing's values -> "
+        f"{fit.rms_after_m * 1000:.1f} mm calibrated",
+        markup=False,
+        highlight=False,
+    )
+    for name in NAMES:
+        unit, factor = _UNITS[name]
+        b, a = getattr(fit.before, name) * factor, getattr(fit.calibration, name) * factor
+        sigma = fit.sigma[name] * factor
+        how = "" if fit.determined[name] else "  (not shown by these runs: kept near the drawing)"
+        _out.print(
+            f"  {name:24s} {b:10.4f} -> {a:10.4f} ± {sigma:.4f} {unit}{how}",
+            markup=False,
+            highlight=False,
+        )
+    _out.print(
+        f"wrote {output}; use it with `trackpilot run PLAN --calibration {output}`",
+        markup=False,
+        highlight=False,
+    )

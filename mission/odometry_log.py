@@ -1,0 +1,156 @@
+"""The run's odometry log: every step's dead-reckoning inputs and the measured poses.
+
+``trackpilot calibrate`` replays a run's dead reckoning with other parameters and
+compares it with poses measured during the run, so a run keeps what it needs:
+per control step the tracks' distances, the gyro's rate and bias, the estimator's
+mode (line, curve, take-up) and whether the estimate was set; and the poses that
+were measured (the simulator's truth at each station, or a surveyor's). It is
+written as ``odometry.npz`` (``odometry-N.npz`` for the N-th resume) when the run
+ends, with the controller's calibration parameters it was made with.
+
+A surveyor's measurements of a real run go into ``measurements.json`` beside it:
+``[{"t_s": 812.4, "x_m": 9.003, "y_m": 7.498, "heading_deg": 0.1}, ...]`` with the
+vehicle's time of each measurement (``heading_deg`` may be left out).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from vehicle.controller import Status
+from vehicle.params import ControllerParams
+
+__all__ = ["OdometryLog", "OdometryRun", "load_runs"]
+
+
+class OdometryLog:
+    """Collects a run's odometry from the controller's statuses; :meth:`write` saves it."""
+
+    def __init__(self, params: ControllerParams) -> None:
+        self._params = params
+        self._rows: list[tuple[float, ...]] = []
+        self._measured: list[tuple[float, float, float, float]] = []
+
+    def observe(self, time_s: float, status: Status) -> None:
+        o = status.odometry
+        if o is None:
+            return
+        b = o.before
+        self._rows.append(
+            (
+                time_s,
+                o.dt_s,
+                o.left_m,
+                o.right_m,
+                o.gyro_rate_radps,
+                o.bias_radps,
+                float(o.mode),
+                o.radius_m,
+                float(o.reset),
+                b.x_m,
+                b.y_m,
+                b.heading_rad,
+                o.bias_age_s,
+            )
+        )
+
+    def measured(self, time_s: float, pose: tuple[float, float, float]) -> None:
+        """A pose measured at ``time_s`` (the simulator's truth at a station)."""
+        self._measured.append((time_s, *pose))
+
+    def write(self, path: Path) -> None:
+        g = self._params.geometry
+        meta = {
+            "left_wheel_diameter_m": g.left_diameter_m,
+            "right_wheel_diameter_m": g.right_diameter_m,
+            "track_distance_m": g.track_distance_m,
+            "turn_along_ratio": g.turn_along_ratio,
+            "turn_cross_ratio": g.turn_cross_ratio,
+            "right_turn_along_ratio": g.right_turn_along_ratio or g.turn_along_ratio,
+            "right_turn_cross_ratio": g.right_turn_cross_ratio or g.turn_cross_ratio,
+            "gyro_scale": self._params.gyro.scale,
+            "gyro_drift_radps_per_s": self._params.gyro.drift_radps_per_s,
+        }
+        rows = np.array(self._rows, dtype=float).reshape(-1, 13)
+        measured = np.array(self._measured, dtype=float).reshape(-1, 4)
+        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}.npz")
+        np.savez_compressed(tmp, steps=rows, measured=measured, meta=json.dumps(meta))
+        os.replace(tmp, path)
+
+
+@dataclass
+class OdometryRun:
+    """One log read back: steps (n, 13), measured poses (k, 4), and the parameters
+    the run was made with. A step's columns: time, dt, left, right, gyro rate, bias,
+    mode, signed radius, reset, the estimate before it (x, y, heading), bias age."""
+
+    path: Path
+    steps: np.ndarray
+    measured: np.ndarray
+    meta: dict[str, float]
+
+
+class LogError(Exception):
+    """A run directory without a usable odometry log; the message says why."""
+
+
+def _surveyed(path: Path) -> np.ndarray:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise LogError(f"{path}: cannot read the measurements: {exc}") from None
+    if not isinstance(data, list):
+        raise LogError(f"{path}: the measurements must be a JSON list of objects")
+    rows = []
+    for i, item in enumerate(data):
+        try:
+            heading = item.get("heading_deg")
+            rows.append(
+                (
+                    float(item["t_s"]),
+                    float(item["x_m"]),
+                    float(item["y_m"]),
+                    math.nan if heading is None else math.radians(float(heading)),
+                )
+            )
+        except (KeyError, TypeError, ValueError, AttributeError):
+            raise LogError(
+                f"{path}: measurement {i + 1} needs numbers t_s, x_m, y_m (and heading_deg)"
+            ) from None
+    return np.array(rows, dtype=float).reshape(-1, 4)
+
+
+def load_runs(paths: list[Path]) -> list[OdometryRun]:
+    """The odometry logs of run directories (or of ``.npz`` files) with their measured
+    poses; :class:`LogError` naming what is missing."""
+    runs = []
+    for path in paths:
+        # A run directory, or a directory of them (`sim umbmark --out`'s laps).
+        files = (
+            [path]
+            if path.suffix == ".npz"
+            else sorted(path.glob("odometry*.npz")) or sorted(path.glob("*/odometry*.npz"))
+        )
+        if not files:
+            raise LogError(
+                f"{path}: no odometry log (odometry.npz); runs write one since this version, "
+                "in-process (`trackpilot run --vehicle sim`) or by `trackpilot sim umbmark --out`"
+            )
+        for f in files:
+            surveyed = f.parent / "measurements.json"
+            try:
+                with np.load(f, allow_pickle=False) as data:
+                    steps, measured = data["steps"], data["measured"]
+                    meta = json.loads(str(data["meta"]))
+            except (OSError, KeyError, ValueError) as exc:
+                raise LogError(f"{f}: not a trackpilot odometry log: {exc}") from None
+            if surveyed.exists():
+                measured = np.concatenate([measured, _surveyed(surveyed)])
+            runs.append(OdometryRun(f, steps, measured, meta))
+    return runs

@@ -1,0 +1,151 @@
+"""trackpilot calibrate: odometry logs, their replay, the fit, and calibrated runs."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from mission.calibrate import NAMES, replay
+from mission.cli import app
+from mission.odometry_log import load_runs
+from vehicle.calibration import CalibrationError, VehicleCalibration
+from vehicle.params import ControllerParams
+from vehicle.sim.experiments import seeded_unit
+
+ROOT = Path(__file__).parents[2]
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def laps(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("umb") / "unit7"
+    result = runner.invoke(
+        app,
+        [
+            "sim",
+            "umbmark",
+            "--unit",
+            "7",
+            "--seed",
+            "1",
+            "--side",
+            "10",
+            "--laps",
+            "3",
+            "--out",
+            str(out),
+            "--json",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def test_a_run_writes_an_odometry_log_that_replays_to_its_estimates(tmp_path):
+    out = tmp_path / "run"
+    result = runner.invoke(
+        app,
+        [
+            "run",
+            str(ROOT / "tests" / "plans" / "small-room.yaml"),
+            "--no-record",
+            "--out",
+            str(out),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    (run,) = load_runs([out])
+    assert len(run.measured) == 3  # the simulator's truth at each station
+    theta = np.array([run.meta[n] for n in NAMES])
+    poses = replay(run, theta)
+    after = run.steps[1:, 9:12]  # the estimate before each next step is this one's result
+    same = run.steps[1:, 8] < 0.5
+    assert np.abs(poses[:-1][same] - after[same]).max() < 1e-9
+
+
+def test_calibration_recovers_the_units_diameters_and_gyro(laps, tmp_path):
+    out = tmp_path / "unit7.json"
+    result = runner.invoke(
+        app, ["calibrate", *map(str, sorted(laps.iterdir())), "-o", str(out), "--json"]
+    )
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.output)
+    assert report["position_rms_after_m"] < 0.5 * report["position_rms_before_m"]
+    cal = VehicleCalibration.load(out)
+    unit, _ = seeded_unit(7)
+    true_diff = unit.right_effective_diameter_m - unit.left_effective_diameter_m
+    assert cal.right_wheel_diameter_m - cal.left_wheel_diameter_m == pytest.approx(
+        true_diff, abs=1e-4
+    )
+    assert cal.left_wheel_diameter_m == pytest.approx(unit.left_effective_diameter_m, abs=2e-4)
+    assert cal.gyro_scale == pytest.approx(1.0 + unit.gyro_scale_error, abs=0.003)
+    # Squares say nothing about the track distance (turns use the gyro): kept as drawn.
+    assert not report["parameters"]["track_distance_m"]["determined_by_runs"]
+
+
+def test_a_calibrated_unit_returns_closer_in_umbmark(laps, tmp_path):
+    cal = tmp_path / "unit7.json"
+    result = runner.invoke(app, ["calibrate", *map(str, sorted(laps.iterdir())), "-o", str(cal)])
+    assert result.exit_code == 0, result.output
+
+    def e_max(*extra: str) -> float:
+        r = runner.invoke(
+            app, ["sim", "umbmark", "--unit", "7", "--seed", "2", "--laps", "20", "--json", *extra]
+        )
+        assert r.exit_code == 0, r.output
+        return json.loads(r.output)["e_max_syst_m"]
+
+    assert e_max("--calibration", str(cal)) < 0.5 * e_max()
+
+
+def test_calibrate_says_what_is_missing(tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    result = runner.invoke(app, ["calibrate", str(empty), "-o", str(tmp_path / "c.json")])
+    assert result.exit_code == 1 and "no odometry log" in result.output
+
+
+def test_a_calibration_file_is_checked(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}", encoding="utf-8")
+    with pytest.raises(CalibrationError, match="not a trackpilot calibration"):
+        VehicleCalibration.load(bad)
+    good = VehicleCalibration.of(ControllerParams()).to_json()
+    bad.write_text(json.dumps({**good, "gyro_scale": 3.0}), encoding="utf-8")
+    with pytest.raises(CalibrationError, match="gyro_scale"):
+        VehicleCalibration.load(bad)
+    result = runner.invoke(
+        app,
+        [
+            "run",
+            str(ROOT / "tests" / "plans" / "small-room.yaml"),
+            "--calibration",
+            str(bad),
+            "--out",
+            str(tmp_path / "r"),
+        ],
+    )
+    assert result.exit_code == 2 and "gyro_scale" in result.output
+
+
+def test_a_run_takes_a_calibration_and_remembers_it(tmp_path):
+    cal = tmp_path / "c.json"
+    VehicleCalibration.of(ControllerParams()).save(cal)
+    out = tmp_path / "r"
+    result = runner.invoke(
+        app,
+        [
+            "run",
+            str(ROOT / "tests" / "plans" / "small-room.yaml"),
+            "--calibration",
+            str(cal),
+            "--no-record",
+            "--out",
+            str(out),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    meta = json.loads((out / "run.json").read_text(encoding="utf-8"))
+    assert meta["calibration"]["gyro_scale"] == 1.0

@@ -1,0 +1,386 @@
+"""External measurements and the filter that fuses them with dead reckoning (issue 8).
+
+The paper's conclusion: dead reckoning alone cannot hold ±50 mm for long, so
+external position measurements should be integrated. Three kinds reach the
+controller core:
+
+- :class:`PositionFix`: a robotic total station's fix of the prism at the
+  vehicle's reference point (2-3 mm, up to 20 Hz, with latency);
+- :class:`FaceSighting`: the robot's distance and angle to a known wall face
+  (models.md: "a fix in one axis per wall and a heading");
+- :class:`MarkSighting`: the robot's sighting of a known mark, in the vehicle's
+  frame (x forward, y left).
+
+:class:`PoseFilter` is an extended Kalman filter over ``(x, y, Ω, b)``: the pose
+and the residual gyro bias ``b`` left after the bias estimate at rest. Its
+prediction is the dead reckoning itself (eq. 9-11 in lines, 14-17 in curves, as
+the estimator computes them); the filter adds their uncertainty and, in curves,
+the bias, whose error integrates into the heading (eq. 17: ``Ω += ΔT·(ω - b)``).
+Every measurement carries its age: the filter keeps a short history of states
+and of the dead-reckoning steps since, goes back to the moment the measurement
+was taken, updates there, and replays the steps (latency compensation: at
+0.07 m/s every 10 ms of latency is 0.7 mm along the track). A measurement that
+disagrees with the estimate beyond the gate is rejected and reported, not fused.
+Reference: Thrun, Burgard, Fox, *Probabilistic Robotics*, ch. 3 (EKF) and 7.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import astuple, dataclass
+
+import numpy as np
+
+from vehicle.angles import wrap_angle
+from vehicle.estimator import Pose
+from vehicle.params import FusionParams
+
+__all__ = [
+    "FaceSighting",
+    "FuseResult",
+    "MarkSighting",
+    "Measurement",
+    "PoseFilter",
+    "PositionFix",
+    "describe_measurement",
+]
+
+
+@dataclass(frozen=True, slots=True)
+class PositionFix:
+    """The vehicle's reference point in the site frame, measured ``age_s`` ago."""
+
+    x_m: float
+    y_m: float
+    sigma_m: float  # 1σ per axis
+    age_s: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class FaceSighting:
+    """Distance and angle to a wall face: the line through ``(face_x_m, face_y_m)``
+    along ``face_angle_rad``.
+
+    ``distance_m`` is signed: positive with the vehicle's reference point on the
+    face's left (counter-clockwise normal). ``angle_rad`` is the vehicle's heading
+    less the face's direction (the robot sights two points of the face).
+    """
+
+    face_x_m: float
+    face_y_m: float
+    face_angle_rad: float
+    distance_m: float
+    angle_rad: float
+    sigma_m: float
+    sigma_rad: float
+    age_s: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class MarkSighting:
+    """A mark at ``(mark_x_m, mark_y_m)`` seen at ``(forward_m, left_m)`` in the vehicle's frame."""
+
+    mark_x_m: float
+    mark_y_m: float
+    forward_m: float
+    left_m: float
+    sigma_m: float
+    age_s: float = 0.0
+
+
+Measurement = PositionFix | FaceSighting | MarkSighting
+
+
+def describe_measurement(m: Measurement) -> str:
+    """One line for an event: what was measured."""
+    match m:
+        case PositionFix():
+            return f"position fix ({m.x_m:.3f}, {m.y_m:.3f}) m"
+        case FaceSighting():
+            return f"wall face at {m.distance_m:.3f} m, {math.degrees(m.angle_rad):.2f}°"
+        case MarkSighting():
+            return (
+                f"mark ({m.mark_x_m:.3f}, {m.mark_y_m:.3f}) seen at "
+                f"({m.forward_m:.3f}, {m.left_m:.3f}) m"
+            )
+
+
+def check_measurement(m: Measurement) -> str | None:
+    """Why ``m`` cannot be used, or ``None``: finite values, positive sigmas, a sane age."""
+    values = [float(v) for v in astuple(m)]
+    if not all(math.isfinite(v) for v in values):
+        return "a measurement needs finite numbers"
+    sigmas = [m.sigma_m] + ([m.sigma_rad] if isinstance(m, FaceSighting) else [])
+    if any(s <= 0.0 for s in sigmas):
+        return "a measurement's sigma must be positive"
+    if m.age_s < 0.0:
+        return "a measurement cannot be from the future (negative age)"
+    return None
+
+
+@dataclass(frozen=True, slots=True)
+class FuseResult:
+    """What became of one measurement."""
+
+    accepted: bool
+    detail: str
+    correction_m: float  # how far it moved the position estimate
+
+
+@dataclass(slots=True)
+class _Step:
+    """One dead-reckoning step: the move in the frame of the pose before it."""
+
+    time_s: float
+    forward_m: float
+    left_m: float
+    dheading_rad: float
+    gyro_dt_s: float  # > 0 in curves, where the heading comes from the gyro
+    var_forward: float
+    var_left: float
+    var_heading: float
+
+
+class PoseFilter:
+    """EKF over ``(x, y, Ω, b)`` with latency compensation (see the module docstring)."""
+
+    def __init__(self, params: FusionParams, pose: Pose) -> None:
+        self._p = params
+        self.reset(pose, 0.0)
+
+    def reset(self, pose: Pose, time_s: float) -> None:
+        """Start again from ``pose`` (the operator's start pose): its own uncertainty."""
+        p = self._p
+        self._mean = np.array([pose.x_m, pose.y_m, pose.heading_rad, 0.0])
+        self._cov = np.diag(
+            [p.start_sigma_m**2, p.start_sigma_m**2, p.start_sigma_rad**2, p.bias_sigma_radps**2]
+        )
+        self._time_s = time_s
+        # (time, mean, cov) after each step, and the steps: the past to go back to.
+        self._history: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        self._steps: deque[_Step] = deque()
+        self._history.append((time_s, self._mean.copy(), self._cov.copy()))
+
+    @property
+    def pose(self) -> Pose:
+        """The filter's pose (heading unwrapped, as the estimator keeps it)."""
+        return Pose(float(self._mean[0]), float(self._mean[1]), float(self._mean[2]))
+
+    @property
+    def bias_radps(self) -> float:
+        """The residual gyro bias."""
+        return float(self._mean[3])
+
+    @property
+    def position_sigma_m(self) -> float:
+        """1σ of the position: the square root of the larger eigenvalue of its covariance."""
+        return float(math.sqrt(max(np.linalg.eigvalsh(self._cov[:2, :2]))))
+
+    @property
+    def heading_sigma_rad(self) -> float:
+        return float(math.sqrt(self._cov[2, 2]))
+
+    def predict(self, before: Pose, after: Pose, dt_s: float, *, curve: bool) -> None:
+        """One period of dead reckoning: the estimator moved from ``before`` to ``after``."""
+        c, s = math.cos(before.heading_rad), math.sin(before.heading_rad)
+        dx, dy = after.x_m - before.x_m, after.y_m - before.y_m
+        forward = c * dx + s * dy
+        left = -s * dx + c * dy
+        dheading = after.heading_rad - before.heading_rad
+        p = self._p
+        dist = math.hypot(forward, left)
+        turned = abs(dheading)
+        if curve:
+            var_f = var_l = p.curve_position_var_m2_per_rad * turned
+            var_h = p.curve_heading_var_rad2_per_rad * turned
+        else:
+            var_f = p.line_along_var_m2_per_m * dist
+            var_l = p.line_cross_var_m2_per_m * dist
+            var_h = p.line_heading_var_rad2_per_m * dist
+        step = _Step(
+            self._time_s + dt_s,
+            forward,
+            left,
+            dheading,
+            dt_s if curve else 0.0,
+            var_f,
+            var_l,
+            var_h + p.heading_var_rad2_per_s * dt_s,
+        )
+        self._apply(step, dt_s)
+        self._steps.append(step)
+        self._history.append((self._time_s, self._mean.copy(), self._cov.copy()))
+        horizon = self._time_s - p.history_s
+        while len(self._history) > 1 and self._history[1][0] <= horizon:
+            self._history.popleft()
+            self._steps.popleft()
+
+    def _apply(self, step: _Step, dt_s: float) -> None:
+        m, cov = self._mean, self._cov
+        heading = m[2]
+        c, s = math.cos(heading), math.sin(heading)
+        f, lft = step.forward_m, step.left_m
+        m[0] += c * f - s * lft
+        m[1] += s * f + c * lft
+        m[2] += step.dheading_rad - m[3] * step.gyro_dt_s
+        jac = np.eye(4)
+        jac[0, 2] = -s * f - c * lft
+        jac[1, 2] = c * f - s * lft
+        jac[2, 3] = -step.gyro_dt_s
+        rot = np.array([[c, -s], [s, c]])
+        q = np.zeros((4, 4))
+        q[:2, :2] = rot @ np.diag([step.var_forward, step.var_left]) @ rot.T
+        q[2, 2] = step.var_heading
+        q[3, 3] = self._p.bias_walk_var_radps2_per_s * dt_s
+        self._cov = jac @ cov @ jac.T + q
+        self._time_s = step.time_s
+
+    def fuse(self, measurements: Sequence[Measurement]) -> list[FuseResult]:
+        """Fuse measurements taken together (the same age): go back to when they were
+        taken, update there, replay the steps since. One result per measurement."""
+        results: list[FuseResult | None] = [None] * len(measurements)
+        usable: list[int] = []
+        for i, m in enumerate(measurements):
+            reason = check_measurement(m)
+            if reason is None and m.age_s > self._p.history_s:
+                reason = (
+                    f"measured {m.age_s:.2f} s ago, older than the "
+                    f"{self._p.history_s:.1f} s the filter keeps"
+                )
+            if reason is not None:
+                results[i] = FuseResult(False, reason, 0.0)
+            else:
+                usable.append(i)
+        by_age: dict[float, list[int]] = {}
+        for i in usable:
+            by_age.setdefault(measurements[i].age_s, []).append(i)
+        for age in sorted(by_age, reverse=True):  # the oldest first
+            group = by_age[age]
+            fused = self._fuse_group(age, [measurements[i] for i in group])
+            for i, result in zip(group, fused, strict=True):
+                results[i] = result
+        return [r for r in results if r is not None]
+
+    def _fuse_group(self, age_s: float, group: list[Measurement]) -> list[FuseResult]:
+        taken_s = self._time_s - age_s
+        # The newest stored state at or before the measurements' time.
+        k = len(self._history) - 1
+        while k > 0 and self._history[k][0] > taken_s + 1e-9:
+            k -= 1
+        now = self._time_s
+        before = self._mean[:2].copy()
+        saved_mean, saved_cov = self._mean, self._cov
+        _, mean_k, cov_k = self._history[k]
+        self._mean, self._cov = mean_k.copy(), cov_k.copy()
+        used, verdicts = self._update(group)
+        if not any(used):
+            self._mean, self._cov = saved_mean, saved_cov
+            return [FuseResult(False, v, 0.0) for v in verdicts]
+        # Replay: the stored states after k are rewritten from the corrected one.
+        history = list(self._history)[: k + 1]
+        history[k] = (history[k][0], self._mean.copy(), self._cov.copy())
+        self._time_s = history[k][0]
+        for step in list(self._steps)[k:]:
+            dt_s = step.time_s - self._time_s
+            self._apply(step, dt_s)
+            history.append((self._time_s, self._mean.copy(), self._cov.copy()))
+        self._history = deque(history)
+        self._time_s = now
+        moved = float(np.hypot(*(self._mean[:2] - before)))
+        return [
+            FuseResult(ok, verdict, moved if ok else 0.0)
+            for ok, verdict in zip(used, verdicts, strict=True)
+        ]
+
+    def _update(self, group: list[Measurement]) -> tuple[list[bool], list[str]]:
+        """The iterated EKF update with the whole group, re-linearised at each iterate
+        (a fix after metres of dead reckoning is far from the prior). A group that fails
+        the gate is tried without each measurement in turn: the worst is left out."""
+        chosen = list(range(len(group)))
+        while chosen:
+            outcome = self._iterated([group[i] for i in chosen])
+            if outcome is not None:
+                self._mean, self._cov = outcome
+                used = [i in chosen for i in range(len(group))]
+                return used, [
+                    describe_measurement(m)
+                    if ok
+                    else f"{describe_measurement(m)} disagrees with the other measurements "
+                    "and the estimate: not used"
+                    for m, ok in zip(group, used, strict=True)
+                ]
+            if len(chosen) == 1:
+                break
+            # Leave out the measurement whose removal fits best.
+            scores = []
+            for drop in chosen:
+                rest = [group[i] for i in chosen if i != drop]
+                scores.append((self._solve(rest)[1], drop))
+            chosen.remove(min(scores)[1])
+        return [False] * len(group), [
+            f"{describe_measurement(m)} disagrees with the estimate beyond the "
+            f"{math.sqrt(self._p.gate_chi2):.0f}σ gate: not used"
+            for m in group
+        ]
+
+    def _stack(self, group: list[Measurement], at: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Jacobian, residual and noise of the group, linearised at state ``at``."""
+        rows, residuals, variances = [], [], []
+        x, y, heading, _ = at
+        c, s = math.cos(heading), math.sin(heading)
+        for m in group:
+            match m:
+                case PositionFix():
+                    rows += [[1.0, 0, 0, 0], [0, 1.0, 0, 0]]
+                    residuals += [m.x_m - x, m.y_m - y]
+                    variances += [m.sigma_m**2, m.sigma_m**2]
+                case FaceSighting():
+                    nx, ny = -math.sin(m.face_angle_rad), math.cos(m.face_angle_rad)
+                    predicted = nx * (x - m.face_x_m) + ny * (y - m.face_y_m)
+                    angle = wrap_angle(heading - m.face_angle_rad)
+                    rows += [[nx, ny, 0, 0], [0, 0, 1.0, 0]]
+                    residuals += [m.distance_m - predicted, wrap_angle(m.angle_rad - angle)]
+                    variances += [m.sigma_m**2, m.sigma_rad**2]
+                case MarkSighting():
+                    dx, dy = m.mark_x_m - x, m.mark_y_m - y
+                    forward = c * dx + s * dy
+                    left = -s * dx + c * dy
+                    rows += [[-c, -s, left, 0], [s, -c, -forward, 0]]
+                    residuals += [m.forward_m - forward, m.left_m - left]
+                    variances += [m.sigma_m**2, m.sigma_m**2]
+        return np.array(rows), np.array(residuals), np.diag(variances)
+
+    def _solve(self, group: list[Measurement]) -> tuple[np.ndarray, float]:
+        """The iterated update's mean (re-linearised until it settles) and the group's
+        squared Mahalanobis distance from the prior, linearised there."""
+        prior, cov = self._mean, self._cov
+        mean = prior.copy()
+        for _ in range(8):
+            h, residual, r = self._stack(group, mean)
+            gain = cov @ h.T @ np.linalg.inv(h @ cov @ h.T + r)
+            new = prior + gain @ (residual + h @ (mean - prior))
+            settled = float(np.max(np.abs(new - mean))) < 1e-9
+            mean = new
+            if settled:
+                break
+        h, residual, r = self._stack(group, mean)
+        e = residual + h @ (mean - prior)
+        return mean, float(e @ np.linalg.inv(h @ self._cov @ h.T + r) @ e)
+
+    def _iterated(self, group: list[Measurement]) -> tuple[np.ndarray, np.ndarray] | None:
+        """The updated mean and covariance, or ``None`` when the group is gated out."""
+        mean, distance2 = self._solve(group)
+        if distance2 > self._gate(group):
+            return None
+        cov = self._cov
+        h, _, r = self._stack(group, mean)
+        gain = cov @ h.T @ np.linalg.inv(h @ cov @ h.T + r)
+        # Joseph form: stays symmetric and positive with any gain.
+        eye = np.eye(4) - gain @ h
+        return mean, eye @ cov @ eye.T + gain @ r @ gain.T
+
+    def _gate(self, group: list[Measurement]) -> float:
+        """The gate grows with the number of measurements (two values each)."""
+        return self._p.gate_chi2 * len(group)
