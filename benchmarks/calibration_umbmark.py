@@ -31,8 +31,7 @@ from vehicle.params import ControllerParams, improved_params
 from vehicle.sim.experiments import paper_table, umbmark
 
 
-def calibrate_unit(unit: int, laps: int, tmp: Path) -> VehicleCalibration:
-    params = ControllerParams()
+def calibrate_unit(unit: int, laps: int, tmp: Path, params: ControllerParams) -> VehicleCalibration:
     logs: dict[int, OdometryLog] = {}
 
     def observer(k: int):
@@ -42,7 +41,14 @@ def calibrate_unit(unit: int, laps: int, tmp: Path) -> VehicleCalibration:
     def measured(k: int, t: float, truth) -> None:
         logs[k].measured(t, (truth.x_m, truth.y_m, truth.heading_rad))
 
-    umbmark(seed=1, unit_seed=unit, side_m=10.0, laps=laps, hooks=(observer, measured))
+    umbmark(
+        seed=1,
+        unit_seed=unit,
+        side_m=10.0,
+        laps=laps,
+        hooks=(observer, measured),
+        controller_params=params,
+    )
     paths = []
     for k, log in logs.items():
         path = tmp / f"u{unit}-lap{k}.npz"
@@ -58,18 +64,29 @@ def main() -> None:
     parser.add_argument("--laps", type=int, default=200)
     parser.add_argument("--calibration-laps", type=int, default=50)
     parser.add_argument("--fig3-runs", type=int, default=100)
+    parser.add_argument(
+        "--controller",
+        choices=("paper", "improved"),
+        default="paper",
+        help="the controller of the calibration laps and of UMBmark (Fig. 3: improved)",
+    )
     args = parser.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for unit in args.units:
             began = time.perf_counter()
-            cal = calibrate_unit(unit, args.calibration_laps, Path(tmp))
-            before = umbmark(seed=2, unit_seed=unit, laps=args.laps)
+            base = (
+                ControllerParams(improved=improved_params())
+                if args.controller == "improved"
+                else ControllerParams()
+            )
+            cal = calibrate_unit(unit, args.calibration_laps, Path(tmp), base)
+            before = umbmark(seed=2, unit_seed=unit, laps=args.laps, controller_params=base)
             after = umbmark(
                 seed=2,
                 unit_seed=unit,
                 laps=args.laps,
-                controller_params=apply_calibration(ControllerParams(), cal),
+                controller_params=apply_calibration(base, cal),
             )
             fig3 = {}
             for name, params in (
@@ -104,6 +121,7 @@ def main() -> None:
     print(
         json.dumps(
             {
+                "controller": args.controller,
                 "laps_each_way": args.laps,
                 "calibration_laps_each_way": args.calibration_laps,
                 "units": rows,

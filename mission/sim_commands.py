@@ -240,6 +240,9 @@ def umbmark_command(
             "loop jitter): measure its systematic error alone.",
         ),
     ] = False,
+    controller: Annotated[
+        str, typer.Option(help="The controller core: 'paper' or 'improved'.")
+    ] = "paper",
     out: Annotated[
         Path | None,
         typer.Option(
@@ -257,8 +260,12 @@ def umbmark_command(
     if not (math.isfinite(side) and side > 0):
         _err.print(f"error: --side must be a positive number of metres, got {side}")
         raise typer.Exit(2)
+    if controller not in ("paper", "improved"):
+        _err.print(f"error: --controller must be paper or improved, not {controller!r}")
+        raise typer.Exit(2)
     cal = load_calibration(calibration)
-    params = ControllerParams() if cal is None else apply_calibration(ControllerParams(), cal)
+    base = ControllerParams(improved=improved_params()) if controller == "improved" else None
+    params = _calibrated(base or ControllerParams(), cal)
     logs: dict[int, OdometryLog] = {}
     hooks = None
     if out is not None:

@@ -83,50 +83,50 @@ route:
   - turn: left
   - turn: left
   - line: 4.3
-  - check: {landmarks: [F27a, F31b]}  # plan optimise --accuracy: predicted p95 1715 mm > 5 mm
+  - check: {landmarks: [F27a, F31b]}  # plan optimise --accuracy: predicted p95 1714 mm > 5 mm
   - station: {id: B1, at: [29.0, 6.3], heading: 180, work: anchor-M16, duration: 90}
   - line: 4.0
-  - check: {landmarks: [F19a, F31b]}  # plan optimise --accuracy: predicted p95 1115 mm > 5 mm
+  - check: {landmarks: [F19a, F31b]}  # plan optimise --accuracy: predicted p95 1100 mm > 5 mm
   - station: {id: B2, at: [25.0, 6.3], work: anchor-M16, duration: 90}
   - line: 4.0
-  - check: {landmarks: [F15a, F27b]}  # plan optimise --accuracy: predicted p95 844 mm > 5 mm
+  - check: {landmarks: [F15a, F27b]}  # plan optimise --accuracy: predicted p95 821 mm > 5 mm
   - station: {id: B3, at: [21.0, 6.3], work: anchor-M16, duration: 90}
   - line: 4.0
-  - check: {landmarks: [F11a, F23b]}  # plan optimise --accuracy: predicted p95 1412 mm > 5 mm
+  - check: {landmarks: [F11a, F23b]}  # plan optimise --accuracy: predicted p95 1402 mm > 5 mm
   - station: {id: B4, at: [17.0, 6.3], work: anchor-M16, duration: 90}
   - line: 4.0
-  - check: {landmarks: [F11a, F15b]}  # plan optimise --accuracy: predicted p95 2315 mm > 5 mm
+  - check: {landmarks: [F11a, F15b]}  # plan optimise --accuracy: predicted p95 2376 mm > 5 mm
   - station: {id: B5, at: [13.0, 6.3], work: anchor-M16, duration: 90}
   - line: 4.0
-  - check: {landmarks: [F11a, F7b]}  # plan optimise --accuracy: predicted p95 3281 mm > 5 mm
+  - check: {landmarks: [F11a, F7b]}  # plan optimise --accuracy: predicted p95 3412 mm > 5 mm
   - station: {id: B6, at: [9.0, 6.3], work: anchor-M16, duration: 90}
   - line: 4.0
-  - check: {landmarks: [F7b, S4]}  # plan optimise --accuracy: predicted p95 4616 mm > 5 mm
+  - check: {landmarks: [F7b, S4]}  # plan optimise --accuracy: predicted p95 4577 mm > 5 mm
   - station: {id: B7, at: [5.0, 6.3], work: anchor-M16, duration: 90}
   # U-turn to row C: two right turns move 0.3 m west and 3.3 m north.
   - turn: right
   - turn: right
   - line: 0.3
-  - check: {landmarks: [F7a, N4]}  # plan optimise --accuracy: predicted p95 4822 mm > 5 mm
+  - check: {landmarks: [F7a, N4]}  # plan optimise --accuracy: predicted p95 4787 mm > 5 mm
   - station: {id: C1, at: [5.0, 9.6], heading: 0, work: anchor-M16, duration: 90}
   - line: 4.0
-  - check: {landmarks: [F7a, N12]}  # plan optimise --accuracy: predicted p95 3554 mm > 5 mm
+  - check: {landmarks: [F7a, N12]}  # plan optimise --accuracy: predicted p95 3560 mm > 5 mm
   - station: {id: C2, at: [9.0, 9.6], work: anchor-M16, duration: 90}
   - line: 4.0
-  - check: {landmarks: [F11a, N16]}  # plan optimise --accuracy: predicted p95 2319 mm > 5 mm
+  - check: {landmarks: [F11a, N16]}  # plan optimise --accuracy: predicted p95 2377 mm > 5 mm
   - station: {id: C3, at: [13.0, 9.6], work: anchor-M16, duration: 90}
   - line: 4.0
-  - check: {landmarks: [F15a, N20]}  # plan optimise --accuracy: predicted p95 1525 mm > 5 mm
+  - check: {landmarks: [F15a, N20]}  # plan optimise --accuracy: predicted p95 1538 mm > 5 mm
   - station: {id: C4, at: [17.0, 9.6], work: anchor-M16, duration: 90}
   - line: 4.0
-  - check: {landmarks: [F19a, N24]}  # plan optimise --accuracy: predicted p95 2130 mm > 5 mm
+  - check: {landmarks: [F19a, N24]}  # plan optimise --accuracy: predicted p95 2133 mm > 5 mm
   - station: {id: C5, at: [21.0, 9.6], work: anchor-M16, duration: 90}
   - line: 4.0
-  - check: {landmarks: [F23a, N28]}  # plan optimise --accuracy: predicted p95 3533 mm > 5 mm
+  - check: {landmarks: [F23a, N28]}  # plan optimise --accuracy: predicted p95 3491 mm > 5 mm
   - station: {id: C6, at: [25.0, 9.6], work: anchor-M16, duration: 90}
   - line: 4.0
-  - check: {landmarks: [F27a, N32]}  # plan optimise --accuracy: predicted p95 5240 mm > 5 mm
+  - check: {landmarks: [F27a, N32]}  # plan optimise --accuracy: predicted p95 5138 mm > 5 mm
   - station: {id: C7, at: [29.0, 9.6], work: anchor-M16, duration: 90}
   - line: 4.0
-  - check: {landmarks: [F31a, N36]}  # plan optimise --accuracy: predicted p95 7018 mm > 5 mm
+  - check: {landmarks: [F31a, N36]}  # plan optimise --accuracy: predicted p95 6954 mm > 5 mm
   - station: {id: C8, at: [33.0, 9.6], work: anchor-M16, duration: 90}

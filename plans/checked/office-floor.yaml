@@ -63,14 +63,14 @@ route:
   - turn: left
   - line: 1.7
   - turn: left
-  - check: {landmarks: [B2n, C4]}  # plan optimise --accuracy: predicted p95 951 mm > 5 mm
+  - check: {landmarks: [B2n, C4]}  # plan optimise --accuracy: predicted p95 956 mm > 5 mm
   - station: {id: N1, at: [19.5, 12.5], heading: 180, work: ceiling-anchors, duration: 240}
   - line: 4.5
-  - check: {landmarks: [B2n, C3]}  # plan optimise --accuracy: predicted p95 583 mm > 5 mm
+  - check: {landmarks: [B2n, C3]}  # plan optimise --accuracy: predicted p95 577 mm > 5 mm
   - station: {id: N2, at: [15.0, 12.5], work: ceiling-anchors, duration: 240}
   - line: 6.0
-  - check: {landmarks: [B1n, C2]}  # plan optimise --accuracy: predicted p95 860 mm > 5 mm
+  - check: {landmarks: [B1n, C2]}  # plan optimise --accuracy: predicted p95 851 mm > 5 mm
   - station: {id: N3, at: [9.0, 12.5], work: ceiling-anchors, duration: 240}
   - line: 5.0
-  - check: {landmarks: [A1, C1]}  # plan optimise --accuracy: predicted p95 1616 mm > 5 mm
+  - check: {landmarks: [A1, C1]}  # plan optimise --accuracy: predicted p95 1626 mm > 5 mm
   - station: {id: N4, at: [4.0, 12.5], work: ceiling-anchors, duration: 240}

@@ -25,13 +25,13 @@ route:
   - line: 5.25
   - turn: left                     # into the door, ends at (9.05, 4.0) heading north
   - line: 4.2
-  - check: {landmarks: [room-back, room-east]}  # plan optimise --accuracy: predicted p95 298 mm > 5 mm
+  - check: {landmarks: [room-back, room-east]}  # plan optimise --accuracy: predicted p95 297 mm > 5 mm
   - station: {id: P1, at: [9.05, 8.2], heading: 90, work: bracket-set, duration: 420}
   - line: -1.6
-  - check: {landmarks: [lobby-S, room-east]}  # plan optimise --accuracy: predicted p95 244 mm > 5 mm
+  - check: {landmarks: [lobby-S, room-east]}  # plan optimise --accuracy: predicted p95 250 mm > 5 mm
   - station: {id: P2, at: [9.05, 6.6], work: bracket-set, duration: 420}
   - line: -4.6                     # back out into the lobby
   - turn: right
   - line: 4.0
-  - check: {landmarks: [lobby-E, lobby-S]}  # plan optimise --accuracy: predicted p95 376 mm > 5 mm
+  - check: {landmarks: [lobby-E, lobby-S]}  # plan optimise --accuracy: predicted p95 390 mm > 5 mm
   - station: {id: L1, at: [14.55, 3.8], heading: 0, work: bracket-set, duration: 300}

@@ -13,6 +13,9 @@ import pytest
 
 from mission.tcp_link import TcpLink, parse_address
 from vehicle import Controller, Line, Turn
+from vehicle.commands import Fix
+from vehicle.fusion import PositionFix
+from vehicle.params import ControllerParams, improved_params
 from vehicle.runtime import MonotonicClock, Runtime
 from vehicle.server import ServerConfig, VehicleServer, is_loopback
 from vehicle.sim.loop import TruePose
@@ -263,3 +266,41 @@ def test_a_mission_over_the_link_is_recorded(served, tmp_path):
     assert all(s["measured"] is not None for s in report["stations"])  # the sim was placed
     summary = summarise(out / "recording.rrd")
     assert summary.steps >= 10 and len(summary.stations) == 3
+
+
+def test_a_fix_crosses_the_link_and_the_papers_controller_refuses_it(served):
+    server, _, _ = served
+
+    link = TcpLink.connect("127.0.0.1", server.port)
+    try:
+        outcome = link.execute(Fix((PositionFix(0.01, 0.0, 0.001),)))
+        assert outcome.kind == "refused" and "improved controller" in outcome.detail
+    finally:
+        link.close()
+
+
+def test_an_improved_vehicle_fuses_a_fix_sent_over_the_link():
+    vehicle = PhysicalVehicle(paper_profile(), np.random.default_rng(2), slack_engagement=(1, 1))
+    runtime = Runtime(
+        Controller(ControllerParams(improved=improved_params())),
+        vehicle,
+        clock=MonotonicClock(20.0),
+        advance=vehicle.advance,
+        periods=vehicle.periods(),
+    )
+    server = VehicleServer(runtime, ServerConfig(port=0))
+    runtime.start()
+    server.start()
+    try:
+        link = TcpLink.connect("127.0.0.1", server.port)
+        try:
+            outcome = link.execute(Fix((PositionFix(0.004, -0.002, 0.0005),)))
+            assert outcome.kind == "done", outcome
+            assert "1 of 1 measurements used" in outcome.detail
+            status = link.status()
+            assert math.hypot(status.x_m - 0.004, status.y_m + 0.002) < 0.001
+        finally:
+            link.close()
+    finally:
+        server.close()
+        runtime.stop()
