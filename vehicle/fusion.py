@@ -126,7 +126,6 @@ class FuseResult:
 
     accepted: bool
     detail: str
-    correction_m: float  # how far it moved the position estimate
 
 
 @dataclass(slots=True)
@@ -169,18 +168,9 @@ class PoseFilter:
         return Pose(float(self._mean[0]), float(self._mean[1]), float(self._mean[2]))
 
     @property
-    def bias_radps(self) -> float:
-        """The residual gyro bias."""
-        return float(self._mean[3])
-
-    @property
     def position_sigma_m(self) -> float:
         """1σ of the position: the square root of the larger eigenvalue of its covariance."""
         return float(math.sqrt(max(np.linalg.eigvalsh(self._cov[:2, :2]))))
-
-    @property
-    def heading_sigma_rad(self) -> float:
-        return float(math.sqrt(self._cov[2, 2]))
 
     def predict(self, before: Pose, after: Pose, dt_s: float, *, curve: bool) -> None:
         """One period of dead reckoning: the estimator moved from ``before`` to ``after``."""
@@ -250,7 +240,7 @@ class PoseFilter:
                     f"{self._p.history_s:.1f} s the filter keeps"
                 )
             if reason is not None:
-                results[i] = FuseResult(False, reason, 0.0)
+                results[i] = FuseResult(False, reason)
             else:
                 usable.append(i)
         by_age: dict[float, list[int]] = {}
@@ -270,14 +260,13 @@ class PoseFilter:
         while k > 0 and self._history[k][0] > taken_s + 1e-9:
             k -= 1
         now = self._time_s
-        before = self._mean[:2].copy()
         saved_mean, saved_cov = self._mean, self._cov
         _, mean_k, cov_k = self._history[k]
         self._mean, self._cov = mean_k.copy(), cov_k.copy()
         used, verdicts = self._update(group)
         if not any(used):
             self._mean, self._cov = saved_mean, saved_cov
-            return [FuseResult(False, v, 0.0) for v in verdicts]
+            return [FuseResult(False, v) for v in verdicts]
         # Replay: the stored states after k are rewritten from the corrected one.
         history = list(self._history)[: k + 1]
         history[k] = (history[k][0], self._mean.copy(), self._cov.copy())
@@ -288,11 +277,7 @@ class PoseFilter:
             history.append((self._time_s, self._mean.copy(), self._cov.copy()))
         self._history = deque(history)
         self._time_s = now
-        moved = float(np.hypot(*(self._mean[:2] - before)))
-        return [
-            FuseResult(ok, verdict, moved if ok else 0.0)
-            for ok, verdict in zip(used, verdicts, strict=True)
-        ]
+        return [FuseResult(ok, verdict) for ok, verdict in zip(used, verdicts, strict=True)]
 
     def _update(self, group: list[Measurement]) -> tuple[list[bool], list[str]]:
         """The iterated EKF update with the whole group, re-linearised at each iterate
