@@ -16,7 +16,6 @@ measurement with what it says about each parameter.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -170,47 +169,6 @@ def _unwrap_near(angle: float, reference: float) -> float:
     return reference + math.remainder(angle - reference, 2 * math.pi)
 
 
-def _levenberg_marquardt(
-    residuals: Callable[[np.ndarray], np.ndarray], theta0: np.ndarray, free: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Minimise the squared residuals over the ``free`` parameters from ``theta0``; the
-    estimate and the 1σ of each free parameter (0 for the fixed ones)."""
-    index = np.flatnonzero(free)
-    theta = theta0.copy()
-    damping = 1e-3
-    cost = float(np.sum(residuals(theta) ** 2))
-    jac = np.zeros((0, len(index)))
-    for _ in range(50):
-        r = residuals(theta)
-        jac = np.empty((len(r), len(index)))
-        for j, k in enumerate(index):
-            h = 1e-7 * max(abs(theta[k]), 1e-3)
-            up, down = theta.copy(), theta.copy()
-            up[k] += h
-            down[k] -= h
-            jac[:, j] = (residuals(up) - residuals(down)) / (2 * h)
-        normal = jac.T @ jac
-        gradient = jac.T @ r
-        improved = False
-        step = np.zeros(len(index))
-        while damping < 1e9:
-            step = np.linalg.solve(normal + damping * np.diag(np.diag(normal)), -gradient)
-            trial = theta.copy()
-            trial[index] += step
-            trial_cost = float(np.sum(residuals(trial) ** 2))
-            if trial_cost < cost:
-                theta, cost = trial, trial_cost
-                damping = max(damping / 10, 1e-9)
-                improved = True
-                break
-            damping *= 10
-        if not improved or np.all(np.abs(step) <= 1e-10 * np.maximum(np.abs(theta[index]), 1e-6)):
-            break
-    sigma = np.zeros(len(theta0))
-    sigma[index] = np.sqrt(np.diag(np.linalg.inv(jac.T @ jac)))
-    return theta, sigma
-
-
 def fit_calibration(runs: list[OdometryRun], before: VehicleCalibration) -> CalibrationFit:
     """The calibration that best explains the measured poses (see the module docstring)."""
     matched = [(run, *_matches(run)) for run in runs]
@@ -249,19 +207,42 @@ def fit_calibration(runs: list[OdometryRun], before: VehicleCalibration) -> Cali
                 n += len(idx)
         return math.sqrt(total / n)
 
-    # First every parameter; then again with those the runs do not show (the prior
-    # alone holds them) kept exactly as drawn, so that they do not drift with noise.
-    theta, sigma = _levenberg_marquardt(residuals, theta0, np.ones(len(NAMES), dtype=bool))
-    determined = sigma < 0.5 * prior_sigma
-    if not determined.all():
-        theta, sigma_free = _levenberg_marquardt(residuals, theta0, determined)
-        sigma = np.where(determined, sigma_free, sigma)
+    theta = theta0.copy()
+    damping = 1e-3
+    cost = float(np.sum(residuals(theta) ** 2))
+    jac = np.zeros((0, len(NAMES)))
+    for _ in range(50):
+        r = residuals(theta)
+        jac = np.empty((len(r), len(NAMES)))
+        for k in range(len(NAMES)):
+            h = 1e-7 * max(abs(theta[k]), 1e-3)
+            up, down = theta.copy(), theta.copy()
+            up[k] += h
+            down[k] -= h
+            jac[:, k] = (residuals(up) - residuals(down)) / (2 * h)
+        normal = jac.T @ jac
+        gradient = jac.T @ r
+        improved = False
+        while damping < 1e9:
+            step = np.linalg.solve(normal + damping * np.diag(np.diag(normal)), -gradient)
+            trial = theta + step
+            trial_cost = float(np.sum(residuals(trial) ** 2))
+            if trial_cost < cost:
+                theta, cost = trial, trial_cost
+                damping = max(damping / 10, 1e-9)
+                improved = True
+                break
+            damping *= 10
+        if not improved or np.all(np.abs(step) <= 1e-10 * np.maximum(np.abs(theta), 1e-6)):
+            break
+    covariance = np.linalg.inv(jac.T @ jac)
+    sigma = np.sqrt(np.diag(covariance))
     values = dict(zip(NAMES, theta.tolist(), strict=True))
     return CalibrationFit(
         calibration=VehicleCalibration(**values),
         before=before,
         sigma=dict(zip(NAMES, sigma.tolist(), strict=True)),
-        determined={n: bool(determined[k]) for k, n in enumerate(NAMES)},
+        determined={n: bool(sigma[k] < 0.5 * prior_sigma[k]) for k, n in enumerate(NAMES)},
         measurements=count,
         rms_before_m=position_rms(theta0),
         rms_after_m=position_rms(theta),
