@@ -25,32 +25,25 @@ import time
 from pathlib import Path
 
 from mission.calibrate import fit_calibration
-from mission.odometry_log import OdometryLog, load_runs
+from mission.odometry_log import LapLogs, load_runs
+from mission.run_command import controller_params
 from vehicle.calibration import VehicleCalibration, apply_calibration
-from vehicle.params import ControllerParams, improved_params
+from vehicle.params import ControllerParams
 from vehicle.sim.experiments import paper_table, umbmark
 
 
 def calibrate_unit(unit: int, laps: int, tmp: Path, params: ControllerParams) -> VehicleCalibration:
-    logs: dict[int, OdometryLog] = {}
-
-    def observer(k: int):
-        log = logs.setdefault(k, OdometryLog(params))
-        return lambda t, _r, status, _o: log.observe(t, status)
-
-    def measured(k: int, t: float, truth) -> None:
-        logs[k].measured(t, (truth.x_m, truth.y_m, truth.heading_rad))
-
+    lap_logs = LapLogs(params)
     umbmark(
         seed=1,
         unit_seed=unit,
         side_m=10.0,
         laps=laps,
-        hooks=(observer, measured),
+        hooks=lap_logs.hooks,
         controller_params=params,
     )
     paths = []
-    for k, log in logs.items():
+    for k, log in lap_logs.logs.items():
         path = tmp / f"u{unit}-lap{k}.npz"
         log.write(path)
         paths.append(path)
@@ -75,11 +68,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for unit in args.units:
             began = time.perf_counter()
-            base = (
-                ControllerParams(improved=improved_params())
-                if args.controller == "improved"
-                else ControllerParams()
-            )
+            base = controller_params(args.controller)
             cal = calibrate_unit(unit, args.calibration_laps, Path(tmp), base)
             before = umbmark(seed=2, unit_seed=unit, laps=args.laps, controller_params=base)
             after = umbmark(
@@ -90,8 +79,8 @@ def main() -> None:
             )
             fig3 = {}
             for name, params in (
-                ("before", ControllerParams(improved=improved_params())),
-                ("after", apply_calibration(ControllerParams(improved=improved_params()), cal)),
+                ("before", controller_params("improved")),
+                ("after", controller_params("improved", cal)),
             ):
                 (present,) = [
                     s

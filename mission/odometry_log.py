@@ -18,15 +18,20 @@ from __future__ import annotations
 import json
 import math
 import os
+from array import array
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from vehicle.controller import Status
+from vehicle.io import Outputs, Readings
 from vehicle.params import ControllerParams
+from vehicle.sim.experiments import LapHooks
+from vehicle.sim.loop import TruePose
 
-__all__ = ["OdometryLog", "OdometryRun", "load_runs"]
+__all__ = ["LapLogs", "OdometryLog", "OdometryRun", "load_runs"]
 
 
 class OdometryLog:
@@ -34,7 +39,9 @@ class OdometryLog:
 
     def __init__(self, params: ControllerParams) -> None:
         self._params = params
-        self._rows: list[tuple[float, ...]] = []
+        # Flat doubles, 13 a step: a long mission's steps cost 104 bytes each, not a
+        # tuple of float objects.
+        self._rows = array("d")
         self._measured: list[tuple[float, float, float, float]] = []
 
     def observe(self, time_s: float, status: Status) -> None:
@@ -42,7 +49,7 @@ class OdometryLog:
         if o is None:
             return
         b = o.before
-        self._rows.append(
+        self._rows.extend(
             (
                 time_s,
                 o.dt_s,
@@ -77,11 +84,31 @@ class OdometryLog:
             "gyro_scale": self._params.gyro.scale,
             "gyro_drift_radps_per_s": self._params.gyro.drift_radps_per_s,
         }
-        rows = np.array(self._rows, dtype=float).reshape(-1, 13)
+        rows = np.frombuffer(self._rows, dtype=float).reshape(-1, 13)
         measured = np.array(self._measured, dtype=float).reshape(-1, 4)
         tmp = path.with_name(f".{path.name}.tmp{os.getpid()}.npz")
         np.savez_compressed(tmp, steps=rows, measured=measured, meta=json.dumps(meta))
         os.replace(tmp, path)
+
+
+class LapLogs:
+    """One odometry log per lap of ``vehicle.sim.experiments.umbmark``, fed by its hooks
+    (``hooks``), each with the true pose after every move as its measurements."""
+
+    def __init__(self, params: ControllerParams) -> None:
+        self._params = params
+        self.logs: dict[int, OdometryLog] = {}
+
+    def _observer(self, lap: int) -> Callable[[float, Readings, Status, Outputs], None]:
+        log = self.logs.setdefault(lap, OdometryLog(self._params))
+        return lambda t, _readings, status, _outputs: log.observe(t, status)
+
+    def _measured(self, lap: int, time_s: float, truth: TruePose) -> None:
+        self.logs[lap].measured(time_s, (truth.x_m, truth.y_m, truth.heading_rad))
+
+    @property
+    def hooks(self) -> LapHooks:
+        return (self._observer, self._measured)
 
 
 @dataclass

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import numpy as np
 import typer
@@ -15,10 +14,8 @@ from rich.console import Console
 from rich.table import Table
 
 from vehicle import Controller, LegsDown, LegsUp, Line, Pose, Turn
-from vehicle.calibration import apply_calibration
 from vehicle.commands import Command
-from vehicle.controller import EventKind, Status
-from vehicle.params import ControllerParams, improved_params
+from vehicle.controller import EventKind
 from vehicle.sim import IdealVehicle, TruePose, ideal_params, run_commands
 from vehicle.sim.experiments import (
     PAPER_RESULTS,
@@ -137,7 +134,7 @@ def paper(
     ] = None,
 ) -> None:
     """Reproduce the paper's experiments (line, curve, Fig. 3) with and without slack take-up."""
-    from mission.run_command import load_calibration
+    from mission.run_command import controller_params, load_calibration
 
     _check_positive(runs, "--runs")
     cal = load_calibration(calibration)
@@ -155,12 +152,7 @@ def paper(
         name: paper_table(
             runs=runs,
             seed=seed,
-            controller_params=_calibrated(
-                ControllerParams(improved=improved_params())
-                if name == "improved"
-                else ControllerParams(),
-                cal,
-            ),
+            controller_params=controller_params(name, cal),
             unit_seed=unit,
         )
         for name in which
@@ -180,10 +172,6 @@ def paper(
         return
     for name, table in tables.items():
         _paper_table(table, seed, name)
-
-
-def _calibrated(params: ControllerParams, cal: Any) -> ControllerParams:
-    return params if cal is None else apply_calibration(params, cal)
 
 
 def _paper_table(table: list[ExperimentSummary], seed: int, controller: str) -> None:
@@ -254,33 +242,20 @@ def umbmark_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Borenstein & Feng's UMBmark: five 4 m squares each way; systematic errors and corrections."""
-    from mission.odometry_log import OdometryLog
-    from mission.run_command import load_calibration
+    from mission.odometry_log import LapLogs
+    from mission.run_command import CONTROLLERS, controller_params, load_calibration
 
     if not (math.isfinite(side) and side > 0):
         _err.print(f"error: --side must be a positive number of metres, got {side}")
         raise typer.Exit(2)
-    if controller not in ("paper", "improved"):
+    if controller not in CONTROLLERS:
         _err.print(f"error: --controller must be paper or improved, not {controller!r}")
         raise typer.Exit(2)
-    cal = load_calibration(calibration)
-    base = ControllerParams(improved=improved_params()) if controller == "improved" else None
-    params = _calibrated(base or ControllerParams(), cal)
-    logs: dict[int, OdometryLog] = {}
-    hooks = None
-    if out is not None:
-        if out.exists() and any(out.iterdir()):
-            _err.print(f"error: {out} exists and is not empty: choose another --out")
-            raise typer.Exit(2)
-
-        def lap_observer(k: int) -> Callable[[float, Any, Status, Any], None]:
-            log = logs.setdefault(k, OdometryLog(params))
-            return lambda t, _readings, status, _outputs: log.observe(t, status)
-
-        def measured(k: int, t: float, truth: TruePose) -> None:
-            logs[k].measured(t, (truth.x_m, truth.y_m, truth.heading_rad))
-
-        hooks = (lap_observer, measured)
+    params = controller_params(controller, load_calibration(calibration))
+    laps_logs = LapLogs(params)
+    if out is not None and out.exists() and any(out.iterdir()):
+        _err.print(f"error: {out} exists and is not empty: choose another --out")
+        raise typer.Exit(2)
     try:
         r = umbmark(
             seed=seed,
@@ -288,7 +263,7 @@ def umbmark_command(
             unit_seed=unit,
             systematic=systematic,
             controller_params=params,
-            hooks=hooks,
+            hooks=laps_logs.hooks if out is not None else None,
             laps=laps,
         )
     except ValueError as exc:
@@ -297,7 +272,7 @@ def umbmark_command(
     if out is not None:
         try:
             out.mkdir(parents=True, exist_ok=True)
-            for k, log in sorted(logs.items()):
+            for k, log in sorted(laps_logs.logs.items()):
                 lap = out / f"lap{k + 1:03d}-{'cw' if k < laps else 'ccw'}"
                 lap.mkdir(exist_ok=True)
                 log.write(lap / "odometry.npz")

@@ -513,7 +513,7 @@ class Controller:
         self._pose_reset = False
         self._time_s += dt_s
         if self._filter is not None:
-            self._fuse(before, dt_s, readings, events)
+            self._fuse(before, dt_s, readings, events, curve=mode != 0)
 
         if self._state is State.MOVING:
             self._step_move(left.speed_mps, right.speed_mps, rate, dt_s, events)
@@ -538,16 +538,15 @@ class Controller:
         )
         return StepResult(outputs, status, tuple(events))
 
-    def _fuse(self, before: Pose, dt_s: float, readings: Readings, events: list[Event]) -> None:
+    def _fuse(
+        self, before: Pose, dt_s: float, readings: Readings, events: list[Event], *, curve: bool
+    ) -> None:
         """The filter follows the dead reckoning and fuses what was measured; the
-        estimator then carries the filter's pose (the paper's recalibration, each step)."""
+        estimator then carries the filter's pose (the paper's recalibration, each step).
+        ``curve``: the step's heading came from the gyro (a turn or a take-up)."""
         filt = self._filter
         assert filt is not None
-        # As the estimator chose above: the gyro gives the heading in turns and take-ups.
-        in_curve = not self._awaiting_bias and (
-            bool(self._takeup) or isinstance(self._move, CurveMove)
-        )
-        filt.predict(before, self._estimator.pose_unwrapped, dt_s, curve=in_curve)
+        filt.predict(before, self._estimator.pose_unwrapped, dt_s, curve=curve)
         measured = [*readings.fixes, *self._measurements]
         if not measured:
             return

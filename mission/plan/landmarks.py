@@ -104,8 +104,7 @@ def unfixed_axis(landmarks: Sequence[Landmark]) -> str | None:
         return None
     normals = []
     for lm in landmarks:
-        (ax, ay), (bx, by) = lm.points
-        angle = math.atan2(by - ay, bx - ax)
+        angle = lm.face_angle_rad
         normals.append((-math.sin(angle), math.cos(angle)))
     if not normals:
         return "both axes"
@@ -114,8 +113,7 @@ def unfixed_axis(landmarks: Sequence[Landmark]) -> str | None:
     if smallest > math.sin(math.radians(30.0)) ** 2:
         return None
     # The unmeasured direction is along the faces.
-    (ax, ay), (bx, by) = landmarks[0].points
-    along = math.degrees(math.atan2(by - ay, bx - ax)) % 180.0
+    along = math.degrees(landmarks[0].face_angle_rad) % 180.0
     return "x" if min(along, 180.0 - along) < 45.0 else "y"
 
 
@@ -132,8 +130,8 @@ def sightings(
     c, s = math.cos(heading_rad), math.sin(heading_rad)
     for lm in landmarks:
         if lm.kind == "face":
-            (ax, ay), (bx, by) = lm.points
-            angle = math.atan2(by - ay, bx - ax)
+            (ax, ay) = lm.points[0]
+            angle = lm.face_angle_rad
             nx, ny = -math.sin(angle), math.cos(angle)
             distance = nx * (x_m - ax) + ny * (y_m - ay)
             noise = rng.standard_normal(2)
@@ -182,8 +180,7 @@ def check_covariance(
     info = np.diag([prior_sigma_m**-2, prior_sigma_m**-2, prior_sigma_rad**-2])
     for lm in landmarks:
         if lm.kind == "face":
-            (ax, ay), (bx, by) = lm.points
-            angle = math.atan2(by - ay, bx - ax)
+            angle = lm.face_angle_rad
             rows = np.array([[-math.sin(angle), math.cos(angle), 0.0], [0.0, 0.0, 1.0]])
             weights = np.array([params.distance_sigma_m**-2, params.angle_sigma_rad**-2])
         else:

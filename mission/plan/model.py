@@ -61,6 +61,13 @@ class Landmark:
     points: tuple[Point, ...]
     mark: Mark
 
+    @property
+    def face_angle_rad(self) -> float:
+        """A face's direction, from its first point to its second (its normal, the
+        direction its distance is measured along, is this plus 90°)."""
+        (ax, ay), (bx, by) = self.points
+        return math.atan2(by - ay, bx - ax)
+
 
 @dataclass(frozen=True, slots=True)
 class Site:

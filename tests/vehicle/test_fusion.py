@@ -8,14 +8,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vehicle.commands import Fix, Line
-from vehicle.controller import CommandRefused, Controller, EventKind
+from vehicle.controller import CommandRefused, EventKind
 from vehicle.estimator import Pose
 from vehicle.fusion import FaceSighting, MarkSighting, PoseFilter, PositionFix
-from vehicle.io import Readings
 from vehicle.motion import LinearMove
 from vehicle.params import ControllerParams, FusionParams, LinearMoveParams, improved_params
 from vehicle.protocol import decode_command, encode_command
 from vehicle.sim.total_station import TotalStation, TotalStationParams
+
+from .helpers import readings, ready_controller
 
 DT = 0.05
 
@@ -143,25 +144,11 @@ def test_the_covariance_stays_symmetric_and_positive(moves):
         assert np.all(np.linalg.eigvalsh(cov) > 0.0)
 
 
-def readings(**kw):
-    base = dict(
-        left_counts=0,
-        right_counts=0,
-        gyro_volts=0.0,
-        estop_closed=True,
-        legs_up=True,
-        legs_down=False,
-    )
-    return Readings(**{**base, **kw})
-
-
 def test_the_papers_controller_refuses_measurements_and_the_improved_one_fuses_them():
-    paper = Controller(ControllerParams())
-    paper.step(readings(), DT)
+    paper = ready_controller(ControllerParams())
     with pytest.raises(CommandRefused, match="improved controller"):
         paper.submit(Fix((PositionFix(0.0, 0.0, 0.001),)))
-    improved = Controller(ControllerParams(improved=improved_params()))
-    improved.step(readings(), DT)
+    improved = ready_controller(ControllerParams(improved=improved_params()))
     fix = Fix((PositionFix(0.004, -0.003, 0.0005),))
     improved.submit(fix)
     result = improved.step(readings(), DT)
@@ -172,8 +159,7 @@ def test_the_papers_controller_refuses_measurements_and_the_improved_one_fuses_t
 
 
 def test_a_bad_measurement_is_refused_with_its_reason():
-    c = Controller(ControllerParams(improved=improved_params()))
-    c.step(readings(), DT)
+    c = ready_controller(ControllerParams(improved=improved_params()))
     with pytest.raises(CommandRefused, match="sigma"):
         c.submit(Fix((PositionFix(0.0, 0.0, 0.0),)))
     with pytest.raises(CommandRefused, match="finite"):
