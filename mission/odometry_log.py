@@ -46,26 +46,10 @@ class OdometryLog:
 
     def observe(self, time_s: float, status: Status) -> None:
         o = status.odometry
-        if o is None:
-            return
-        b = o.before
-        self._rows.extend(
-            (
-                time_s,
-                o.dt_s,
-                o.left_m,
-                o.right_m,
-                o.gyro_rate_radps,
-                o.bias_radps,
-                float(o.mode),
-                o.radius_m,
-                float(o.reset),
-                b.x_m,
-                b.y_m,
-                b.heading_rad,
-                o.bias_age_s,
-            )
-        )
+        if o is not None:
+            # The log's columns are the time, then the step's fields in their order.
+            self._rows.append(time_s)
+            self._rows.extend(o)
 
     def measured(self, time_s: float, pose: tuple[float, float, float]) -> None:
         """A pose measured at ``time_s`` (the simulator's truth at a station)."""

@@ -17,6 +17,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 from enum import Enum
+from typing import NamedTuple
 
 from vehicle.commands import (
     Command,
@@ -108,23 +109,24 @@ class Event:
     command: Command | None = None
 
 
-@dataclass(frozen=True, slots=True)
-class OdometryStep:
+class OdometryStep(NamedTuple):
     """What one step's dead reckoning was made of: enough to replay it with other
     parameters (``trackpilot calibrate``). Distances are as the controller's diameters
     counted them (after the slack model); the rate is the gyro's, before its scale
-    and bias are taken out."""
+    and bias are taken out. A named tuple: one is made every control step."""
 
     dt_s: float
     left_m: float
     right_m: float
     gyro_rate_radps: float  # volts times the data sheet's rate per volt
     bias_radps: float  # the bias taken out of it (after the scale, with the drift)
-    bias_age_s: float  # how old the estimate at rest is (the drift's lever)
     mode: int  # 0 a line (eq. 9-11), 1 a curve (eq. 14-17), 2 a take-up (gyro heading only)
     radius_m: float  # the curve's radius, + left and - right (0 outside curves)
     reset: bool  # the estimate was set (start pose, fix) before this step
-    before: Pose  # the estimate before this step (heading unwrapped)
+    before_x_m: float  # the estimate before this step (heading unwrapped)
+    before_y_m: float
+    before_heading_rad: float
+    bias_age_s: float  # how old the estimate at rest is (the drift's lever)
 
 
 @dataclass(frozen=True, slots=True)
@@ -482,7 +484,7 @@ class Controller:
         # The tracks' gaps follow the wheels whatever the move (software slack take-up).
         moved_left = self._slack_left.step(left.delta_m)
         moved_right = self._slack_right.step(right.delta_m)
-        before = self._estimator.pose_unwrapped
+        before_x, before_y, before_heading = self._estimator.state
         radius_m = 0.0
         if self._takeup and not self._awaiting_bias:
             # Taking up slack the vehicle only pivots a little on one track: the gyro
@@ -504,15 +506,18 @@ class Controller:
             moved_right,
             raw_rate * p.gyro.scale,
             bias,
-            self._bias_age_s,
             mode,
             radius_m,
             self._pose_reset,
-            before,
+            before_x,
+            before_y,
+            before_heading,
+            self._bias_age_s,
         )
         self._pose_reset = False
         self._time_s += dt_s
         if self._filter is not None:
+            before = Pose(before_x, before_y, before_heading)
             self._fuse(before, dt_s, readings, events, curve=mode != 0)
 
         if self._state is State.MOVING:

@@ -44,6 +44,11 @@ class PoseEstimator:
         return Pose(self._x_m, self._y_m, wrap_angle(self._heading_rad))
 
     @property
+    def state(self) -> tuple[float, float, float]:
+        """x, y and the unwrapped heading as plain floats (the control step's fast read)."""
+        return (self._x_m, self._y_m, self._heading_rad)
+
+    @property
     def pose_unwrapped(self) -> Pose:
         """The current estimate with the heading as integrated (not wrapped)."""
         return Pose(self._x_m, self._y_m, self._heading_rad)
