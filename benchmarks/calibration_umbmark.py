@@ -2,34 +2,43 @@
 
 For each unit: the calibration laps (``trackpilot sim umbmark --side 10 --out``, one
 noise seed) are calibrated (``trackpilot calibrate``); then the 4 m UMBmark is
-driven with other noise, ``--laps`` each way, with the drawing's parameters and with
-the calibration. E_max,syst is the larger distance of the two centroids of the
-return errors (Borenstein & Feng). Five laps each way, as in the original, cannot
-resolve a few millimetres on this vehicle: one lap's random error is about 40 mm,
-so the centroid of N laps carries 40/√N mm of noise; the default 200 laps bring
-that to about 3 mm. Then the paper's Fig. 3 move (1.5 m line, 90° turn, slack
-present) with the improved controller, ``--fig3-runs`` times on the unit, without and
-with the calibration. Prints JSON; the goals (issue 8): the UMBmark ratio at least
+driven with other noise, ``--laps`` each way, with the drawing's parameters, with
+the calibration, and with the unit's true diameters, gyro scale and drift (what a
+perfect calibration would leave on the same noise: the evaluation's floor).
+E_max,syst is the larger distance of the two centroids of the return errors
+(Borenstein & Feng). Five laps each way, as in the original, cannot resolve a few
+millimetres on this vehicle: one lap's random error is about 35 mm, so the centroid
+of N laps carries 35/√N mm of noise (400 laps: under 2 mm). Then the paper's Fig. 3
+move (1.5 m line, 90° turn, slack present) with the improved controller,
+``--fig3-runs`` times on the unit, without and with the calibration. Units run in
+parallel (``--jobs``). Prints JSON; the goals (issue 8): the UMBmark ratio at least
 10, Fig. 3's p95 at most 25 mm.
 
-    python benchmarks/calibration_umbmark.py [--units 7 8 9] [--laps 200]
-        [--calibration-laps 50] [--fig3-runs 100]
+    python benchmarks/calibration_umbmark.py [--units 7 8 9] [--laps 400]
+        [--calibration-laps 200] [--fig3-runs 100] [--controller paper|improved]
+        [--jobs 2]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
 
 from mission.calibrate import fit_calibration
 from mission.odometry_log import LapLogs, load_runs
 from mission.run_command import controller_params
 from vehicle.calibration import VehicleCalibration, apply_calibration
 from vehicle.params import ControllerParams
-from vehicle.sim.experiments import paper_table, umbmark
+from vehicle.sim.experiments import child_seed, paper_table, umbmark
+from vehicle.sim.profile import paper_profile
 
 
 def calibrate_unit(unit: int, laps: int, tmp: Path, params: ControllerParams) -> VehicleCalibration:
@@ -51,11 +60,68 @@ def calibrate_unit(unit: int, laps: int, tmp: Path, params: ControllerParams) ->
     return fit.calibration
 
 
+def true_parameters(unit: int, params: ControllerParams) -> VehicleCalibration:
+    """The simulated unit's own diameters, gyro scale and drift (the turn's ratios as
+    drawn): a calibration without error, to show the evaluation's floor."""
+    profile = paper_profile().sample_unit(
+        np.random.default_rng(child_seed(np.random.SeedSequence(unit), 0))
+    )
+    return replace(
+        VehicleCalibration.of(params),
+        left_wheel_diameter_m=profile.left_effective_diameter_m,
+        right_wheel_diameter_m=profile.right_effective_diameter_m,
+        gyro_scale=1.0 + profile.gyro_scale_error,
+        gyro_drift_radps_per_s=profile.gyro_drift_radps_per_s,
+    )
+
+
+def unit_row(unit: int, args: argparse.Namespace) -> dict[str, float]:
+    began = time.perf_counter()
+    base = controller_params(args.controller)
+    with tempfile.TemporaryDirectory() as tmp:
+        cal = calibrate_unit(unit, args.calibration_laps, Path(tmp), base)
+    e_max = {}
+    for name, params in (
+        ("before", base),
+        ("after", apply_calibration(base, cal)),
+        ("true_params", apply_calibration(base, true_parameters(unit, base))),
+    ):
+        result = umbmark(seed=2, unit_seed=unit, laps=args.laps, controller_params=params)
+        e_max[name] = result.e_max_syst_m
+    fig3 = {}
+    for name, params in (
+        ("before", controller_params("improved")),
+        ("after", controller_params("improved", cal)),
+    ):
+        (present,) = [
+            s
+            for s in paper_table(
+                runs=args.fig3_runs,
+                seed=3,
+                controller_params=params,
+                experiments=("fig3",),
+                unit_seed=unit,
+            )
+            if s.slack == "present"
+        ]
+        fig3[name] = round(present.position_error_p95_m * 1000, 1)
+    return {
+        "unit": unit,
+        "e_max_syst_before_mm": round(e_max["before"] * 1000, 1),
+        "e_max_syst_after_mm": round(e_max["after"] * 1000, 1),
+        "e_max_syst_true_params_mm": round(e_max["true_params"] * 1000, 1),
+        "ratio": round(e_max["before"] / e_max["after"], 1),
+        "fig3_present_p95_before_mm": fig3["before"],
+        "fig3_present_p95_after_mm": fig3["after"],
+        "seconds": round(time.perf_counter() - began, 1),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--units", type=int, nargs="+", default=[7, 8, 9])
-    parser.add_argument("--laps", type=int, default=200)
-    parser.add_argument("--calibration-laps", type=int, default=50)
+    parser.add_argument("--laps", type=int, default=400)
+    parser.add_argument("--calibration-laps", type=int, default=200)
     parser.add_argument("--fig3-runs", type=int, default=100)
     parser.add_argument(
         "--controller",
@@ -63,49 +129,12 @@ def main() -> None:
         default="paper",
         help="the controller of the calibration laps and of UMBmark (Fig. 3: improved)",
     )
+    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args()
-    rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for unit in args.units:
-            began = time.perf_counter()
-            base = controller_params(args.controller)
-            cal = calibrate_unit(unit, args.calibration_laps, Path(tmp), base)
-            before = umbmark(seed=2, unit_seed=unit, laps=args.laps, controller_params=base)
-            after = umbmark(
-                seed=2,
-                unit_seed=unit,
-                laps=args.laps,
-                controller_params=apply_calibration(base, cal),
-            )
-            fig3 = {}
-            for name, params in (
-                ("before", controller_params("improved")),
-                ("after", controller_params("improved", cal)),
-            ):
-                (present,) = [
-                    s
-                    for s in paper_table(
-                        runs=args.fig3_runs,
-                        seed=3,
-                        controller_params=params,
-                        experiments=("fig3",),
-                        unit_seed=unit,
-                    )
-                    if s.slack == "present"
-                ]
-                fig3[name] = round(present.position_error_p95_m * 1000, 1)
-            rows.append(
-                {
-                    "unit": unit,
-                    "e_max_syst_before_mm": round(before.e_max_syst_m * 1000, 1),
-                    "e_max_syst_after_mm": round(after.e_max_syst_m * 1000, 1),
-                    "ratio": round(before.e_max_syst_m / after.e_max_syst_m, 1),
-                    "fig3_present_p95_before_mm": fig3["before"],
-                    "fig3_present_p95_after_mm": fig3["after"],
-                    "seconds": round(time.perf_counter() - began, 1),
-                }
-            )
-            print(json.dumps(rows[-1]), flush=True)
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        rows = list(pool.map(unit_row, args.units, [args] * len(args.units)))
+    for row in rows:
+        print(json.dumps(row), flush=True)
     ratios = [r["ratio"] for r in rows]
     print(
         json.dumps(

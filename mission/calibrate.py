@@ -16,6 +16,7 @@ measurement with what it says about each parameter.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,6 +71,7 @@ def replay(run: OdometryRun, theta: np.ndarray) -> np.ndarray:
     radius = np.abs(signed)
     along = np.where(signed < 0, along_r, along_l)
     cross = np.where(signed < 0, cross_r, cross_l)
+    along, cross = (r * _driven_radius_factor(run, theta, signed) for r in (along, cross))
     reset = s[:, 8] > 0.5
     reset[0] = True
     dtheta = np.where(mode == 0, (right - left) / track, rate * s[:, 1])
@@ -109,6 +111,29 @@ def replay(run: OdometryRun, theta: np.ndarray) -> np.ndarray:
         out[:, k] = s[starts, 9 + k][seg] + c - b[seg]
     out[:, 2] = heading_after
     return out
+
+
+def _driven_radius_factor(run: OdometryRun, theta: np.ndarray, signed: np.ndarray) -> np.ndarray:
+    """How much larger the run's curves were than those of a unit with ``theta``.
+
+    The parameters are those of the curves a unit drives with ``theta`` applied, but a
+    run made with other diameters and track distance drove other curves. Eq. (5) sends
+    the tracks v ∓ B/2·u with v = R·|u|, u the rate regulator's output, and the gyro
+    holds the true rate: a track distance B' in place of B changes u, so the radius,
+    by B/B'; a diameter error (k_l, k_r: the true distance per counted metre) turns the
+    vehicle by (k_r - k_l)·v as well. Solved for the radius, relative to that of a unit
+    whose diameters are right:
+    ρ/ρ₀ = (B/B')·(1 ± δ·B'/4R) / (1 ± δ·R/B'), δ = (k_r - k_l)/k̄, + for left turns.
+    """
+    meta = run.meta
+    k_l = theta[0] / meta["left_wheel_diameter_m"]
+    k_r = theta[1] / meta["right_wheel_diameter_m"]
+    delta = (k_r - k_l) / (0.5 * (k_l + k_r)) * np.sign(signed)
+    run_track = meta["track_distance_m"]
+    q = np.abs(signed) / run_track
+    safe = np.where(q > 0, q, 1.0)
+    factor = (theta[2] / run_track) * (1 + delta / (4 * safe)) / (1 + delta * safe)
+    return np.where(q > 0, factor, 1.0)
 
 
 @dataclass
@@ -169,6 +194,47 @@ def _unwrap_near(angle: float, reference: float) -> float:
     return reference + math.remainder(angle - reference, 2 * math.pi)
 
 
+def _levenberg_marquardt(
+    residuals: Callable[[np.ndarray], np.ndarray], theta0: np.ndarray, free: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Minimise the squared residuals over the ``free`` parameters from ``theta0``; the
+    estimate and the 1σ of each free parameter (0 for the fixed ones)."""
+    index = np.flatnonzero(free)
+    theta = theta0.copy()
+    damping = 1e-3
+    cost = float(np.sum(residuals(theta) ** 2))
+    jac = np.zeros((0, len(index)))
+    for _ in range(50):
+        r = residuals(theta)
+        jac = np.empty((len(r), len(index)))
+        for j, k in enumerate(index):
+            h = 1e-7 * max(abs(theta[k]), 1e-3)
+            up, down = theta.copy(), theta.copy()
+            up[k] += h
+            down[k] -= h
+            jac[:, j] = (residuals(up) - residuals(down)) / (2 * h)
+        normal = jac.T @ jac
+        gradient = jac.T @ r
+        improved = False
+        step = np.zeros(len(index))
+        while damping < 1e9:
+            step = np.linalg.solve(normal + damping * np.diag(np.diag(normal)), -gradient)
+            trial = theta.copy()
+            trial[index] += step
+            trial_cost = float(np.sum(residuals(trial) ** 2))
+            if trial_cost < cost:
+                theta, cost = trial, trial_cost
+                damping = max(damping / 10, 1e-9)
+                improved = True
+                break
+            damping *= 10
+        if not improved or np.all(np.abs(step) <= 1e-10 * np.maximum(np.abs(theta[index]), 1e-6)):
+            break
+    sigma = np.zeros(len(theta0))
+    sigma[index] = np.sqrt(np.diag(np.linalg.inv(jac.T @ jac)))
+    return theta, sigma
+
+
 def fit_calibration(runs: list[OdometryRun], before: VehicleCalibration) -> CalibrationFit:
     """The calibration that best explains the measured poses (see the module docstring)."""
     matched = [(run, *_matches(run)) for run in runs]
@@ -207,42 +273,22 @@ def fit_calibration(runs: list[OdometryRun], before: VehicleCalibration) -> Cali
                 n += len(idx)
         return math.sqrt(total / n)
 
-    theta = theta0.copy()
-    damping = 1e-3
-    cost = float(np.sum(residuals(theta) ** 2))
-    jac = np.zeros((0, len(NAMES)))
-    for _ in range(50):
-        r = residuals(theta)
-        jac = np.empty((len(r), len(NAMES)))
-        for k in range(len(NAMES)):
-            h = 1e-7 * max(abs(theta[k]), 1e-3)
-            up, down = theta.copy(), theta.copy()
-            up[k] += h
-            down[k] -= h
-            jac[:, k] = (residuals(up) - residuals(down)) / (2 * h)
-        normal = jac.T @ jac
-        gradient = jac.T @ r
-        improved = False
-        while damping < 1e9:
-            step = np.linalg.solve(normal + damping * np.diag(np.diag(normal)), -gradient)
-            trial = theta + step
-            trial_cost = float(np.sum(residuals(trial) ** 2))
-            if trial_cost < cost:
-                theta, cost = trial, trial_cost
-                damping = max(damping / 10, 1e-9)
-                improved = True
-                break
-            damping *= 10
-        if not improved or np.all(np.abs(step) <= 1e-10 * np.maximum(np.abs(theta), 1e-6)):
-            break
-    covariance = np.linalg.inv(jac.T @ jac)
-    sigma = np.sqrt(np.diag(covariance))
+    # First every parameter; then again with those the runs do not show (the prior
+    # alone holds them) kept exactly as drawn. Not only so that noise cannot move them:
+    # the track distance also splits a turn's track speeds (eq. 5), so a unit moved
+    # from the drawing would drive other curves than the runs' curves, whose R_x and R_y
+    # this fit measured.
+    theta, sigma = _levenberg_marquardt(residuals, theta0, np.ones(len(NAMES), dtype=bool))
+    determined = sigma < 0.5 * prior_sigma
+    if not determined.all():
+        theta, sigma_free = _levenberg_marquardt(residuals, theta0, determined)
+        sigma = np.where(determined, sigma_free, sigma)
     values = dict(zip(NAMES, theta.tolist(), strict=True))
     return CalibrationFit(
         calibration=VehicleCalibration(**values),
         before=before,
         sigma=dict(zip(NAMES, sigma.tolist(), strict=True)),
-        determined={n: bool(sigma[k] < 0.5 * prior_sigma[k]) for k, n in enumerate(NAMES)},
+        determined={n: bool(determined[k]) for k, n in enumerate(NAMES)},
         measurements=count,
         rms_before_m=position_rms(theta0),
         rms_after_m=position_rms(theta),

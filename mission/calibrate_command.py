@@ -88,7 +88,7 @@ def calibrate(
         unit, factor = _UNITS[name]
         b, a = getattr(fit.before, name) * factor, getattr(fit.calibration, name) * factor
         sigma = fit.sigma[name] * factor
-        how = "" if fit.determined[name] else "  (not shown by these runs: kept near the drawing)"
+        how = "" if fit.determined[name] else "  (not shown by these runs: kept as drawn)"
         _out.print(
             f"  {name:24s} {b:10.4f} -> {a:10.4f} ± {sigma:.4f} {unit}{how}",
             markup=False,

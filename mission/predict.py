@@ -8,13 +8,18 @@ each station the N true positions against the plan's give the 95 % error ellipse
 (about the mean error, χ²₂ = 5.991) and the share of units within the tolerance.
 The units are those of ``trackpilot run --seed k`` for the same seeds, so that a
 prediction can be held against the runs of the same vehicles.
+
+With a unit's calibration (:class:`CalibratedUnit`) the prediction is of that unit:
+its controller runs with the calibration, and what the calibration measured (the
+tracks' effective diameters, the gyro's scale and drift) is the calibrated value
+give or take the fit's 1σ, the rest varying as in the profile.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -23,6 +28,7 @@ from mission.plan.compile import compile_plan
 from mission.plan.geometry import NominalPose
 from mission.plan.landmarks import SightingParams, check_covariance
 from mission.plan.model import Plan
+from vehicle.calibration import VehicleCalibration, apply_calibration
 from vehicle.commands import Turn
 from vehicle.params import ControllerParams
 from vehicle.sim.batch import (
@@ -31,14 +37,41 @@ from vehicle.sim.batch import (
     BatchOp,
     BatchRest,
     BatchTurn,
+    UnitArrays,
     simulate_batch,
     units_from_seeds,
 )
 from vehicle.sim.profile import VehicleProfile, paper_profile
 
-__all__ = ["Prediction", "StationPrediction", "mission_ops", "predict_plan"]
+__all__ = ["CalibratedUnit", "Prediction", "StationPrediction", "mission_ops", "predict_plan"]
 
 CHI2_2DOF_95 = 5.991  # the 95 % quantile of χ² with two degrees of freedom
+
+
+@dataclass(frozen=True)
+class CalibratedUnit:
+    """One unit's calibration and the 1σ of each value (``calibration_sigma``)."""
+
+    calibration: VehicleCalibration
+    sigma: dict[str, float] = field(default_factory=dict)
+
+    def units(
+        self, units: UnitArrays, profile: VehicleProfile, rng: np.random.Generator
+    ) -> UnitArrays:
+        """``units`` with what the calibration measured set to it, within its 1σ."""
+        cal, n = self.calibration, len(units.scale_l)
+
+        def around(name: str) -> np.ndarray:
+            return getattr(cal, name) + self.sigma.get(name, 0.0) * rng.standard_normal(n)
+
+        nominal = profile.nominal_wheel_diameter_m
+        return replace(
+            units,
+            scale_l=around("left_wheel_diameter_m") / nominal,
+            scale_r=around("right_wheel_diameter_m") / nominal,
+            gyro_scale=around("gyro_scale") - 1.0,
+            drift=around("gyro_drift_radps_per_s"),
+        )
 
 
 @dataclass(frozen=True)
@@ -150,6 +183,7 @@ def predict_plan(
     seed: int = 1,
     profile: VehicleProfile | None = None,
     params: ControllerParams | None = None,
+    unit: CalibratedUnit | None = None,
 ) -> Prediction:
     """Monte Carlo prediction of every station's error (see the module docstring)."""
     profile = profile or paper_profile()
@@ -158,6 +192,9 @@ def predict_plan(
     began = time.perf_counter()
     # The units of `trackpilot run --seed k` for k = seed .. seed + runs - 1.
     units = units_from_seeds(range(seed, seed + runs), profile)
+    if unit is not None:
+        units = unit.units(units, profile, np.random.default_rng([seed, runs, 9]))
+        params = apply_calibration(params or ControllerParams(), unit.calibration)
     result = simulate_batch(
         ops,
         units=runs,

@@ -13,6 +13,7 @@ from rich.table import Table
 
 from mission.plan_commands import load_and_check
 from mission.predict import predict_plan
+from mission.run_command import load_calibrated_unit
 
 _err = Console(stderr=True, soft_wrap=True)
 _out = Console(soft_wrap=True)
@@ -24,6 +25,14 @@ def predict(
         int, typer.Option("--runs", min=10, max=100_000, help="Simulated missions.")
     ] = 1000,
     seed: Annotated[int, typer.Option(help="Seed of the simulated units.")] = 1,
+    calibration: Annotated[
+        Path | None,
+        typer.Option(
+            help="Predict for the unit of this calibration (trackpilot calibrate): its "
+            "controller runs with it, its diameters and gyro as calibrated.",
+            show_default=False,
+        ),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the prediction as JSON.")] = False,
 ) -> None:
     """Predict each station's error: N simulated missions on units of the vehicle profile."""
@@ -40,12 +49,14 @@ def predict(
         )
         raise typer.Exit(1)
     p = loaded.plan
-    result = predict_plan(p, checked, runs=runs, seed=seed)
+    unit = load_calibrated_unit(calibration)
+    result = predict_plan(p, checked, runs=runs, seed=seed, unit=unit)
     if as_json:
         typer.echo(json.dumps(result.to_json()))
         return
+    who = f" of the unit of {calibration.name}" if calibration is not None else ""
     table = Table(
-        title=f"{p.name}: {runs} simulated missions, tolerance ±{p.tolerance_m * 1000:.0f} mm",
+        title=f"{p.name}: {runs} simulated missions{who}, tolerance ±{p.tolerance_m * 1000:.0f} mm",
         box=box.SIMPLE_HEAD,
         pad_edge=False,
     )

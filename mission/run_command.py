@@ -8,7 +8,7 @@ import math
 import signal
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich import box
@@ -24,12 +24,20 @@ from mission.plan_commands import load_and_check, predict_option
 from mission.robot import SimulatedRobot
 from mission.runfiles import RunDir, plan_hash
 from vehicle import Controller, Pose, SetPose
-from vehicle.calibration import CalibrationError, VehicleCalibration, apply_calibration
+from vehicle.calibration import (
+    CalibrationError,
+    VehicleCalibration,
+    apply_calibration,
+    calibration_sigma,
+)
 from vehicle.params import ControllerParams, improved_params
 from vehicle.sim.experiments import run_rng, seeded_unit
 from vehicle.sim.loop import TruePose
 from vehicle.sim.model import PhysicalVehicle
 from vehicle.sim.total_station import TotalStation, TotalStationParams
+
+if TYPE_CHECKING:
+    from mission.predict import CalibratedUnit
 
 _err = Console(stderr=True, soft_wrap=True)
 _out = Console(soft_wrap=True)
@@ -58,6 +66,19 @@ def load_calibration(path: Path | None) -> VehicleCalibration | None:
         return None
     try:
         return VehicleCalibration.load(path)
+    except CalibrationError as exc:
+        raise _fail(str(exc)) from None
+
+
+def load_calibrated_unit(path: Path | None) -> CalibratedUnit | None:
+    """A ``--calibration`` file with its fit's 1σ, for a prediction of that unit."""
+    from mission.predict import CalibratedUnit
+
+    calibration = load_calibration(path)
+    if calibration is None or path is None:
+        return None
+    try:
+        return CalibratedUnit(calibration, calibration_sigma(path))
     except CalibrationError as exc:
         raise _fail(str(exc)) from None
 
@@ -271,9 +292,9 @@ def run(
     if recorder is not None and predict:
         from mission.predict import predict_plan
 
-        recorder.log_prediction(
-            {s.id: s.ellipse() for s in predict_plan(p, checked, runs=predict).stations}
-        )
+        unit = load_calibrated_unit(calibration)
+        stations = predict_plan(p, checked, runs=predict, unit=unit).stations
+        recorder.log_prediction({s.id: s.ellipse() for s in stations})
     robot = SimulatedRobot(
         run_dir.robot_journal,
         frozenset(fail_station or ()),

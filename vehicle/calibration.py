@@ -18,7 +18,7 @@ from pathlib import Path
 
 from vehicle.params import ControllerParams
 
-__all__ = ["CalibrationError", "VehicleCalibration", "apply_calibration"]
+__all__ = ["CalibrationError", "VehicleCalibration", "apply_calibration", "calibration_sigma"]
 
 FORMAT = "trackpilot-calibration-1"
 
@@ -108,6 +108,35 @@ class VehicleCalibration:
                 )
             values[key] = float(value)
         return VehicleCalibration(**values)
+
+
+def calibration_sigma(path: Path) -> dict[str, float]:
+    """The 1σ of each calibrated value, from the fit that ``trackpilot calibrate`` writes
+    beside them (``"fit"``); empty for a calibration without one (taken as exact)."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise CalibrationError(f"cannot read {path}: {exc}") from None
+    fit = data.get("fit") if isinstance(data, dict) else None
+    parameters = fit.get("parameters") if isinstance(fit, dict) else None
+    if not isinstance(parameters, dict):
+        return {}
+    sigma = {}
+    for key in _LIMITS:
+        entry = parameters.get(key)
+        value = entry.get("sigma") if isinstance(entry, dict) else None
+        if value is None:
+            continue
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not (math.isfinite(value) and value >= 0)
+        ):
+            raise CalibrationError(
+                f"{path}: the fit's sigma of '{key}' must be a number >= 0; calibrate again"
+            )
+        sigma[key] = float(value)
+    return sigma
 
 
 def apply_calibration(params: ControllerParams, cal: VehicleCalibration) -> ControllerParams:

@@ -65,13 +65,19 @@ def test_a_run_writes_an_odometry_log_that_replays_to_its_estimates(tmp_path):
     assert np.abs(poses[:-1][same] - after[same]).max() < 1e-9
 
 
-def test_calibration_recovers_the_units_diameters_and_gyro(laps, tmp_path):
-    out = tmp_path / "unit7.json"
+@pytest.fixture(scope="module")
+def calibrated(laps, tmp_path_factory) -> tuple[Path, dict]:
+    """Unit 7's calibration from the laps, and the fit's report."""
+    out = tmp_path_factory.mktemp("cal") / "unit7.json"
     result = runner.invoke(
         app, ["calibrate", *map(str, sorted(laps.iterdir())), "-o", str(out), "--json"]
     )
     assert result.exit_code == 0, result.output
-    report = json.loads(result.output)
+    return out, json.loads(result.output)
+
+
+def test_calibration_recovers_the_units_diameters_and_gyro(calibrated):
+    out, report = calibrated
     assert report["position_rms_after_m"] < 0.5 * report["position_rms_before_m"]
     cal = VehicleCalibration.load(out)
     unit, _ = seeded_unit(7)
@@ -81,14 +87,15 @@ def test_calibration_recovers_the_units_diameters_and_gyro(laps, tmp_path):
     )
     assert cal.left_wheel_diameter_m == pytest.approx(unit.left_effective_diameter_m, abs=2e-4)
     assert cal.gyro_scale == pytest.approx(1.0 + unit.gyro_scale_error, abs=0.003)
-    # Squares say nothing about the track distance (turns use the gyro): kept as drawn.
-    assert not report["parameters"]["track_distance_m"]["determined_by_runs"]
+    # Squares say nothing about the track distance (turns use the gyro): kept exactly as
+    # drawn, since eq. (5) steers the turns with it.
+    track = report["parameters"]["track_distance_m"]
+    assert not track["determined_by_runs"]
+    assert track["after"] == track["before"]
 
 
-def test_a_calibrated_unit_returns_closer_in_umbmark(laps, tmp_path):
-    cal = tmp_path / "unit7.json"
-    result = runner.invoke(app, ["calibrate", *map(str, sorted(laps.iterdir())), "-o", str(cal)])
-    assert result.exit_code == 0, result.output
+def test_a_calibrated_unit_returns_closer_in_umbmark(calibrated):
+    cal, _ = calibrated
 
     def e_max(*extra: str) -> float:
         r = runner.invoke(
@@ -98,6 +105,34 @@ def test_a_calibrated_unit_returns_closer_in_umbmark(laps, tmp_path):
         return json.loads(r.output)["e_max_syst_m"]
 
     assert e_max("--calibration", str(cal)) < 0.5 * e_max()
+
+
+def test_a_prediction_for_the_calibrated_unit(calibrated, tmp_path):
+    cal, _ = calibrated
+    small = str(ROOT / "tests" / "plans" / "small-room.yaml")
+
+    def last_p95(*extra: str) -> float:
+        r = runner.invoke(app, ["predict", small, "--runs", "100", "--json", *extra])
+        assert r.exit_code == 0, r.output
+        return json.loads(r.output)["stations"][-1]["p95_error_m"]
+
+    # One known unit, not any unit of the design: its diameters are known to within
+    # the fit's 1σ, so its stations are predicted closer than the design's spread...
+    calibrated_p95 = last_p95("--calibration", str(cal))
+    assert calibrated_p95 < 0.8 * last_p95()
+    # ...and a looser calibration (the diameters to ±0.5 mm) predicts them wider.
+    data = json.loads(cal.read_text(encoding="utf-8"))
+    for name in ("left_wheel_diameter_m", "right_wheel_diameter_m"):
+        data["fit"]["parameters"][name]["sigma"] = 0.0005
+    loose = tmp_path / "loose.json"
+    loose.write_text(json.dumps(data), encoding="utf-8")
+    assert last_p95("--calibration", str(loose)) > 1.2 * calibrated_p95
+    table = runner.invoke(app, ["predict", small, "--runs", "20", "--calibration", str(cal)])
+    assert table.exit_code == 0 and "of the unit of unit7.json" in table.output
+    data["fit"]["parameters"]["gyro_scale"]["sigma"] = "small"
+    loose.write_text(json.dumps(data), encoding="utf-8")
+    bad = runner.invoke(app, ["predict", small, "--calibration", str(loose)])
+    assert bad.exit_code == 2 and "sigma of 'gyro_scale'" in bad.output
 
 
 def test_calibrate_says_what_is_missing(tmp_path):

@@ -1,10 +1,12 @@
 """The vectorised batch simulator against the scalar controller core and physical vehicle."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from vehicle.calibration import VehicleCalibration, apply_calibration
 from vehicle.commands import Line, SetPose, Turn
 from vehicle.controller import Controller
 from vehicle.estimator import Pose
@@ -36,10 +38,10 @@ OPS = [
 ]
 
 
-def _scalar(seed):
+def _scalar(seed, params=None):
     unit, rng = seeded_unit(seed)
     vehicle = PhysicalVehicle(unit, rng)
-    controller = Controller()
+    controller = Controller(params)
     marks = {}
 
     def commands():
@@ -120,3 +122,44 @@ def test_batch_and_scalar_agree_over_the_same_seeds():
         # The same units: their systematic errors correlate unit by unit.
         corr = np.corrcoef(s_err[:, 1], b_err[:, 1])[0, 1]
         assert corr > 0.7, mark
+
+
+def test_batch_and_scalar_agree_with_a_calibration():
+    # Deliberately wrong values, so that each one's effect is far above the noise: the
+    # batch must count each track with its own diameter, divide the gyro by its scale
+    # and carry the bias forward at the drift rate, as the controller core does.
+    base = ControllerParams()
+    params = apply_calibration(
+        base,
+        replace(
+            VehicleCalibration.of(base),
+            left_wheel_diameter_m=0.3015,
+            gyro_scale=1.02,
+            gyro_drift_radps_per_s=2e-5,
+        ),
+    )
+    seeds = range(1, 41)
+    batch = simulate_batch(
+        OPS,
+        units=len(seeds),
+        profile=paper_profile(),
+        rng=np.random.default_rng(12),
+        start=(0, 0, 0),
+        params=params,
+        unit_arrays=units_from_seeds(seeds, paper_profile()),
+    )
+    plain = simulate_batch(
+        OPS,
+        units=len(seeds),
+        profile=paper_profile(),
+        rng=np.random.default_rng(12),
+        start=(0, 0, 0),
+        unit_arrays=units_from_seeds(seeds, paper_profile()),
+    )
+    scalar = [_scalar(s, params) for s in seeds]
+    s_err = np.array([[m["B"].x_m - P2[0], m["B"].y_m - P2[1]] for m in scalar])
+    b_err = batch.truth["B"][:, :2] - np.array(P2)
+    p_err = plain.truth["B"][:, :2] - np.array(P2)
+    shift = np.hypot(*(s_err.mean(axis=0) - p_err.mean(axis=0)))
+    assert shift > 0.05  # the wrong calibration moves the stations far
+    assert np.hypot(*(b_err.mean(axis=0) - s_err.mean(axis=0))) < 0.1 * shift

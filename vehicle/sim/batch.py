@@ -11,10 +11,12 @@ same model and the same control laws, written again in array form:
   factor and the ICR offset, the encoders' quantisation, the gyro's scale error,
   bias, drift, random walk, noise and 12-bit A/D; each unit's systematic parameters
   drawn from the profile's tolerances as ``VehicleProfile.sample_unit`` draws them;
-- the controller of ``vehicle/controller.py``: eq. (1) track speeds, the gyro bias
-  at rest (and the wait for it before a turn), eq. (9)-(11) and (14)-(17) for the
+- the controller of ``vehicle/controller.py``: eq. (1) track speeds with each track's
+  diameter, the gyro's scale, the bias at rest (and the wait for it before a turn)
+  carried forward at the drift rate by its age, eq. (9)-(11) and (14)-(17) for the
   estimate, eq. (8) linear moves and eq. (12)-(13) curves with their profiles,
-  eq. (6)-(7) track regulators and the valve curve.
+  eq. (6)-(7) track regulators and the valve curve; with a unit's calibration
+  (``vehicle.calibration.apply_calibration``) as with the drawing's values.
 
 Left out, because a prediction of a fault-free mission does not need them: faults,
 sensor checks, e-stops, slip regions. The random streams differ from the scalar
@@ -269,13 +271,15 @@ class _Units:
         self.vtr = p.gyro_full_scale_rate_radps / p.gyro_full_scale_volts
         # Controller.
         g = params.geometry
-        self.ctrl_mpc = math.pi * g.wheel_diameter_m / params.encoder.counts_per_turn
+        self.ctrl_mpc_l = math.pi * g.left_diameter_m / params.encoder.counts_per_turn
+        self.ctrl_mpc_r = math.pi * g.right_diameter_m / params.encoder.counts_per_turn
         self.counts_l, self.counts_r = self._counts()
         self.odo_l, self.odo_r = zeros.copy(), zeros.copy()
         self.ex = np.full(n, start[0])
         self.ey = np.full(n, start[1])
         self.eth = np.full(n, start[2])
         self.bias_est = zeros.copy()
+        self.bias_age = zeros.copy()  # the drift's lever (Controller._bias_age_s)
         self.rest_periods = np.zeros(n, dtype=int)
         self.win_sum = zeros.copy()
         self.win_count = np.zeros(n, dtype=int)
@@ -350,7 +354,7 @@ class _Units:
         volts = np.clip(rate / self.vtr, -full, full)
         volts = np.round(volts / p.adc_volts_per_count) * p.adc_volts_per_count
         gp = self.params.gyro
-        return np.asarray(volts * gp.full_scale_rate_radps / gp.full_scale_volts)
+        return np.asarray(volts * gp.full_scale_rate_radps / gp.full_scale_volts / gp.scale)
 
     def _gyro_rate(self, omega: np.ndarray, bias: np.ndarray, noise: np.ndarray) -> np.ndarray:
         """The reading while moving: scale error, bias and noise on the true rate."""
@@ -372,8 +376,8 @@ class _Units:
         cl, cr = self._counts()
         half = self.params.encoder.counts_per_turn // 2
         n = self.params.encoder.counts_per_turn
-        dl = ((cl - self.counts_l + half) % n - half) * self.ctrl_mpc
-        dr = ((cr - self.counts_r + half) % n - half) * self.ctrl_mpc
+        dl = ((cl - self.counts_l + half) % n - half) * self.ctrl_mpc_l
+        dr = ((cr - self.counts_r + half) % n - half) * self.ctrl_mpc_r
         self.counts_l, self.counts_r = cl, cr
         self.odo_l, self.odo_r = dl / dt, dr / dt
         raw = self._gyro_rate(self.omega, self.bias, self.rng.standard_normal(self.n))
@@ -387,9 +391,13 @@ class _Units:
         self.rest_periods = np.where(live, rest_periods, self.rest_periods)
         self.win_sum = np.where(live, win_sum, self.win_sum)
         self.win_count = np.where(live, win_count, self.win_count)
-        ready = self.win_count >= self.params.gyro.bias_min_samples
+        gp = self.params.gyro
+        ready = self.win_count >= gp.bias_min_samples
         self.bias_est = np.where(ready, self.win_sum / np.maximum(self.win_count, 1), self.bias_est)
-        return dl, dr, raw - self.bias_est
+        formed = at_rest & ready
+        age = np.where(formed, 0.5 * (self.win_count - 1) * self.params.nominal_period_s, 0.0)
+        self.bias_age = np.where(live, np.where(formed, age, self.bias_age + dt), self.bias_age)
+        return dl, dr, raw - (self.bias_est + gp.drift_radps_per_s * self.bias_age)
 
     def update_linear(self, dl: np.ndarray, dr: np.ndarray, mask: np.ndarray) -> None:
         """Eq. (9)-(11) for the units in ``mask``."""
@@ -615,6 +623,9 @@ class _Units:
                 self.win_sum = self.win_sum + total
                 self.win_count = self.win_count + window
             self.bias_est = self.win_sum / np.maximum(self.win_count, 1)
+            self.bias_age = 0.5 * (self.win_count - 1) * self.params.nominal_period_s
+        else:
+            self.bias_age = self.bias_age + periods * period
         self.rest_periods = self.rest_periods + periods
         self.steps += periods
 
