@@ -120,6 +120,12 @@ class VehicleLink(Protocol):
         """The vehicle's current status."""
         ...
 
+    @property
+    def holds_line(self) -> bool:
+        """Whether the vehicle's controller holds a line's planned line
+        (``Line.reference``) and so takes every move re-planned from its estimate."""
+        ...
+
     def wait(self, seconds: float) -> LinkStatus:
         """Let ``seconds`` of the vehicle's time pass (while the robot works)."""
         ...
@@ -154,6 +160,10 @@ class InProcessLink:
             periods=self.vehicle.periods(),
         )
         self.runtime.tick()  # power-up: one reading before the first command
+
+    @property
+    def holds_line(self) -> bool:
+        return self.controller.params.improved.cross_track_per_m > 0
 
     @staticmethod
     def simulated(seed: int, *, profile_seed: int | None = None) -> InProcessLink:

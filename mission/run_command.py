@@ -323,7 +323,7 @@ def run(
         skip_failed=skip_failed,
         should_stop=lambda: stop_requested["flag"],
         progress=reporter.update if reporter else None,
-        hold_line=str(meta.get("controller", "paper")) == "improved",
+        hold_line=link.holds_line,
     )
     odometry = None
     if isinstance(link, InProcessLink):

@@ -39,8 +39,11 @@ def parse_address(text: str) -> tuple[str, int]:
 class TcpLink:
     """A connection to ``trackpilot vehicle serve``."""
 
-    def __init__(self, sock: socket.socket, simulated: bool = False) -> None:
+    def __init__(
+        self, sock: socket.socket, simulated: bool = False, holds_line: bool = False
+    ) -> None:
         self.simulated = simulated
+        self.holds_line = holds_line  # the served controller holds a line's reference
         # Called (in the reader thread) with every status message: the recorder.
         self.on_status: Callable[[dict[str, Any]], None] | None = None
         self._sock = sock
@@ -75,7 +78,11 @@ class TcpLink:
             raise ValueError(f"the vehicle refused the connection: {reply.get('reason')}")
         reader.close()
         sock.settimeout(0.5)
-        link = TcpLink(sock, simulated=bool(hello.get("simulated")))
+        link = TcpLink(
+            sock,
+            simulated=bool(hello.get("simulated")),
+            holds_line=hello.get("holds_line") is True,
+        )
         link._reader.start()
         link._beater.start()
         link._send({"type": "status"})

@@ -160,6 +160,8 @@ class VehicleServer:
                     "auth": "hmac-sha256" if self.config.secret else "none",
                     "nonce": client.nonce,
                     "simulated": self._place is not None,
+                    # Lines may carry the planned line (Line.reference): it holds it.
+                    "holds_line": self.runtime.controller.params.improved.cross_track_per_m > 0,
                 }
             )
             threading.Thread(

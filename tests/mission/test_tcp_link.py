@@ -275,6 +275,8 @@ def test_a_fix_crosses_the_link_and_the_papers_controller_refuses_it(served):
     try:
         outcome = link.execute(Fix((PositionFix(0.01, 0.0, 0.001),)))
         assert outcome.kind == "refused" and "improved controller" in outcome.detail
+        # The hello says the paper's controller does not hold a line's reference.
+        assert link.holds_line is False
     finally:
         link.close()
 
@@ -299,6 +301,8 @@ def test_an_improved_vehicle_fuses_a_fix_sent_over_the_link():
             assert "1 of 1 measurements used" in outcome.detail
             status = link.status()
             assert math.hypot(status.x_m - 0.004, status.y_m + 0.002) < 0.001
+            # It holds lines: the executor sends them with the planned line.
+            assert link.holds_line is True
         finally:
             link.close()
     finally:
