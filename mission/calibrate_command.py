@@ -90,7 +90,7 @@ def calibrate(
         sigma = fit.sigma[name] * factor
         how = "" if fit.determined[name] else "  (not shown by these runs: kept as drawn)"
         _out.print(
-            f"  {name:24s} {b:10.4f} -> {a:10.4f} ± {sigma:.4f} {unit}{how}",
+            f"  {name:24s} {b:10.4f} -> {a:10.4f} ± {sigma:.4f} {unit}{how}".rstrip(),
             markup=False,
             highlight=False,
         )
