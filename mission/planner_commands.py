@@ -8,7 +8,7 @@ import time
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
@@ -155,7 +155,7 @@ def _options(
     resolution: float | None,
 ) -> PlannerParams:
     """The planner's parameters with the options a user gave."""
-    changes = {
+    changes: dict[str, Any] = {
         "turn_weight_m": turn_weight,
         "reversal_weight_m": reversal_weight,
         "clearance_weight": clearance_weight,

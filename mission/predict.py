@@ -62,7 +62,9 @@ class CalibratedUnit:
         cal, n = self.calibration, len(units.scale_l)
 
         def around(name: str) -> np.ndarray:
-            return getattr(cal, name) + self.sigma.get(name, 0.0) * rng.standard_normal(n)
+            return np.asarray(
+                getattr(cal, name) + self.sigma.get(name, 0.0) * rng.standard_normal(n)
+            )
 
         nominal = profile.nominal_wheel_diameter_m
         return replace(
@@ -144,6 +146,7 @@ def mission_ops(
         elif isinstance(step.command, Turn):
             # The compiled command carries the angle and the radius (the plan's or the
             # vehicle's), as the executor sends it.
+            assert step.command.radius_m is not None  # compile_plan gives every turn one
             ops.append(BatchTurn(step.command.angle_rad, step.command.radius_m))
         elif step.kind == "check" and step.check is not None:
             ops.append(_check_op(plan, step.check.landmarks, pose))

@@ -7,6 +7,7 @@ import json
 import math
 import signal
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -330,7 +331,7 @@ def run(
         # Every step's dead reckoning and the measured stations: for trackpilot calibrate.
         odometry = OdometryLog(link.controller.params)
         link.observers.append(odometry.observe)
-    on_station = []
+    on_station: list[Callable[[float, StationResult], None]] = []
     if recorder is not None:
         rec = recorder
         executor.on_record = lambda r: rec.log_event(float(r["t"]), _event_text(r), _event_level(r))

@@ -53,7 +53,9 @@ class ItemGeometry:
 
 def footprint(pose: NominalPose, length_m: float, width_m: float) -> np.ndarray:
     """The four corners of the footprint at ``pose`` (counter-clockwise), shape (4, 2)."""
-    return footprints(np.array([[pose.x_m, pose.y_m, pose.heading_rad]]), length_m, width_m)[0]
+    return np.asarray(
+        footprints(np.array([[pose.x_m, pose.y_m, pose.heading_rad]]), length_m, width_m)[0]
+    )
 
 
 def footprints(poses: np.ndarray, length_m: float, width_m: float) -> np.ndarray:

@@ -481,15 +481,12 @@ def _read_vehicle(r: _Reader, node: Node) -> VehicleSpec:
         ("turn_radius", 0.5, 20.0, d.turn_radius_m),
         ("clearance", 0.0, 2.0, d.clearance_m),
     ):
+
+        def metres(n: Node, k: str = key, lo: float = low, hi: float = high) -> float:
+            return r.number(n, f"vehicle {k}", low=lo, high=hi, unit="m")
+
         try:
-            values[key] = r.optional(
-                found,
-                key,
-                lambda n, k=key, lo=low, hi=high: r.number(
-                    n, f"vehicle {k}", low=lo, high=hi, unit="m"
-                ),
-                default,
-            )
+            values[key] = r.optional(found, key, metres, default)
         except _Invalid:
             bad = True
     if bad:

@@ -18,6 +18,7 @@ import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import yaml
 
@@ -50,8 +51,15 @@ class NodeMap:
 Node = NodeScalar | NodeSeq | NodeMap
 
 
+class _Position(Protocol):
+    """A YAML mark, from the Python parser or libyaml's."""
+
+    line: int
+    column: int
+
+
 class _AliasRefused(Exception):
-    def __init__(self, mark: yaml.Mark, what: str) -> None:
+    def __init__(self, mark: _Position | None, what: str) -> None:
         super().__init__(what)
         self.mark = mark
 
@@ -70,10 +78,10 @@ def _compose(text: str) -> yaml.Node | None:
             anchor = getattr(event, "anchor", None)
             if anchor is not None:
                 raise _AliasRefused(event.start_mark, f"YAML anchor '&{anchor}'")
-        return yaml.compose(text, Loader=yaml.CSafeLoader)  # type: ignore[no-any-return]
+        return yaml.compose(text, Loader=yaml.CSafeLoader)
     loader = _Loader(text)
     try:
-        return loader.get_single_node()  # type: ignore[no-any-return]
+        return loader.get_single_node()
     finally:
         loader.dispose()
 
@@ -83,9 +91,9 @@ class _Loader(yaml.SafeLoader):
 
     def compose_node(self, parent, index):  # type: ignore[no-untyped-def]
         if self.check_event(yaml.AliasEvent):
-            event = self.peek_event()
+            event = self.peek_event()  # type: ignore[no-untyped-call]
             raise _AliasRefused(event.start_mark, f"YAML alias '*{event.anchor}'")
-        event = self.peek_event()
+        event = self.peek_event()  # type: ignore[no-untyped-call]
         anchor = getattr(event, "anchor", None)
         if anchor is not None:
             raise _AliasRefused(event.start_mark, f"YAML anchor '&{anchor}'")
@@ -220,12 +228,12 @@ def parse_yaml(text: str) -> tuple[Node | None, list[Finding]]:
     try:
         root = _compose(text)
     except _AliasRefused as exc:
-        m = exc.mark
+        line, column = (exc.mark.line + 1, exc.mark.column + 1) if exc.mark else (1, 1)
         return None, [
             Finding(
                 "error",
-                m.line + 1,
-                m.column + 1,
+                line,
+                column,
                 "",
                 f"{exc} refused: a plan may not use anchors or aliases; write each value out",
             )

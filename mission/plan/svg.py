@@ -119,9 +119,9 @@ def render_svg(
         )
     for g in result.items:
         if len(g.path) >= 2:
-            pts = " ".join("{:.1f},{:.1f}".format(*c.xy(x, y)) for x, y in g.path)
+            path_pts = " ".join("{:.1f},{:.1f}".format(*c.xy(x, y)) for x, y in g.path)
             c.add(
-                f'<polyline points="{pts}" fill="none" stroke="#1f5fa8" stroke-width="2" '
+                f'<polyline points="{path_pts}" fill="none" stroke="#1f5fa8" stroke-width="2" '
                 'marker-end="url(#arrow)"/>'
             )
     # Walls and obstacles.
@@ -160,33 +160,33 @@ def render_svg(
                 )
     # Landmarks (purple: faces as bars, marks as crosses) and the checks that sight them.
     for lm in plan.site.landmarks:
-        pts = [c.xy(x, y) for x, y in lm.points]
+        ends = [c.xy(x, y) for x, y in lm.points]
         if lm.kind == "face":
-            (ax, ay), (bx, by) = pts
+            (ax, ay), (fx, fy) = ends
             c.add(
-                f'<line x1="{ax:.1f}" y1="{ay:.1f}" x2="{bx:.1f}" y2="{by:.1f}" '
+                f'<line x1="{ax:.1f}" y1="{ay:.1f}" x2="{fx:.1f}" y2="{fy:.1f}" '
                 'stroke="#7b3fa0" stroke-width="5" stroke-linecap="round"/>'
             )
-            lx, ly = (ax + bx) / 2, (ay + by) / 2
+            mx, my = (ax + fx) / 2, (ay + fy) / 2
         else:
-            lx, ly = pts[0]
+            mx, my = ends[0]
             c.add(
-                f'<path d="M{lx - 6:.1f},{ly - 6:.1f} L{lx + 6:.1f},{ly + 6:.1f} '
-                f'M{lx - 6:.1f},{ly + 6:.1f} L{lx + 6:.1f},{ly - 6:.1f}" stroke="#7b3fa0" '
+                f'<path d="M{mx - 6:.1f},{my - 6:.1f} L{mx + 6:.1f},{my + 6:.1f} '
+                f'M{mx - 6:.1f},{my + 6:.1f} L{mx + 6:.1f},{my - 6:.1f}" stroke="#7b3fa0" '
                 'stroke-width="3"/>'
             )
-        c.text(lx + 8, ly - 8, lm.id, size=11, anchor="start", fill="#7b3fa0")
+        c.text(mx + 8, my - 8, lm.id, size=11, anchor="start", fill="#7b3fa0")
     for g in result.items:
         if isinstance(g.item, CheckItem):
             px, py = c.xy(g.after.x_m, g.after.y_m)
             for landmark_id in g.item.landmarks:
-                lm = plan.site.landmark(landmark_id)
-                if lm is None:
+                sighted = plan.site.landmark(landmark_id)
+                if sighted is None:
                     continue
-                if lm.kind == "face":
-                    tx, ty, _ = face_foot(lm, g.after.x_m, g.after.y_m)
+                if sighted.kind == "face":
+                    tx, ty, _ = face_foot(sighted, g.after.x_m, g.after.y_m)
                 else:
-                    tx, ty = lm.points[0]
+                    tx, ty = sighted.points[0]
                 qx, qy = c.xy(tx, ty)
                 c.add(
                     f'<line x1="{px:.1f}" y1="{py:.1f}" x2="{qx:.1f}" y2="{qy:.1f}" '

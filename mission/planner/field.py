@@ -160,7 +160,9 @@ class SiteField:
     def turn_displacement_m(self, heading: int, direction: int, radius_m: float) -> np.ndarray:
         """Where a turn ends relative to where it starts, in the site frame."""
         along, cross = self.geometry.turn_displacement_m(radius_m)
-        return along * HEADING_UNITS[heading] + direction * cross * HEADING_UNITS[(heading + 1) % 4]
+        return np.asarray(
+            along * HEADING_UNITS[heading] + direction * cross * HEADING_UNITS[(heading + 1) % 4]
+        )
 
     def turn_clearance_m(self, heading: int, direction: int, radius_m: float) -> np.ndarray:
         """Clearance of the area swept by a turn, indexed by the point where it starts."""

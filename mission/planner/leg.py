@@ -72,7 +72,7 @@ class Leg:
         return out
 
     def end_xy(self, field: SiteField) -> np.ndarray:
-        return self.vertices(field)[-1, 1]
+        return np.asarray(self.vertices(field)[-1, 1])
 
     def constraints(self) -> np.ndarray:
         """(2, k + 1): how each line's length moves the end point."""

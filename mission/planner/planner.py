@@ -317,7 +317,9 @@ def _targets_of(plan: Plan) -> list[Target]:
     return out
 
 
-def _heuristic_order(start: tuple[float, float, int], targets: list[Target], w_turn: float):
+def _heuristic_order(
+    start: tuple[float, float, int], targets: list[Target], w_turn: float
+) -> list[Target]:
     """Nearest neighbour, then 2-opt, on route length plus an estimate of the turns."""
     pts = np.array([start[:2]] + [t.xy for t in targets])
     n = len(targets)

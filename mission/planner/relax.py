@@ -54,10 +54,10 @@ class LegCost:
     ) -> np.ndarray:
         below = np.maximum(self.need_m - clearance, 0.0)
         if wall_only:
-            return below * spacing
+            return np.asarray(below * spacing)
         p = self.params
         short = np.maximum(self.need_m + p.clearance_target_m - clearance, 0.0)
-        return (p.clearance_weight * short**2 + WALL_WEIGHT * below) * spacing
+        return np.asarray((p.clearance_weight * short**2 + WALL_WEIGHT * below) * spacing)
 
     def __call__(self, lengths: np.ndarray, *, wall_only: bool = False) -> np.ndarray:
         """Cost of each row of ``lengths`` (b, n); ``wall_only``: only the metres of leg
@@ -87,8 +87,8 @@ class LegCost:
             arc = np.full(b, self.leg.radii_m[i] * np.pi / 2)
             cost += self._potential(c, arc, wall_only=wall_only)
         if wall_only:
-            return cost
-        return cost + self.params.length_weight * np.abs(lengths).sum(axis=1)
+            return np.asarray(cost)
+        return np.asarray(cost + self.params.length_weight * np.abs(lengths).sum(axis=1))
 
     def clearance_short_m(self, lengths: np.ndarray) -> float:
         """How far below the requirement the leg comes anywhere (0: it keeps clear)."""
@@ -114,7 +114,7 @@ def relax_leg(
     def keeps_signs(candidates: np.ndarray) -> np.ndarray:
         # A line may shrink to nothing but not reverse: that would add a reversal.
         ok = (np.sign(candidates) == signs) | (np.abs(candidates) < MIN_LINE_M)
-        return ok.all(axis=1)
+        return np.asarray(ok.all(axis=1))
 
     for _ in range(iterations):
         probes = np.concatenate([lengths + h * basis.T, lengths - h * basis.T])

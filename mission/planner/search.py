@@ -33,7 +33,7 @@ def _runs(free: np.ndarray, axis: int) -> np.ndarray:
     prev[:, 1:] = f[:, :-1]
     starts = f & ~prev
     ids = np.cumsum(starts.ravel()).reshape(f.shape) * f
-    return ids if axis == 1 else ids.T
+    return np.asarray(ids if axis == 1 else ids.T)
 
 
 class Masks:
@@ -76,7 +76,7 @@ class Masks:
         hit = np.zeros(self._run_count[heading % 2] + 1, dtype=bool)
         hit[ids[arrivals]] = True
         hit[0] = False
-        return hit[ids]
+        return np.asarray(hit[ids])
 
 
 @dataclass(frozen=True)
@@ -177,7 +177,7 @@ def search_leg(
             new = turned[h] & ~arrivals[h]
             first_arrival[h][new] = k + 1
             arrivals[h] |= new
-    if reached[list(goal_headings)].any(axis=0)[goal]:
+    if np.asarray(reached[list(goal_headings)].any(axis=0))[goal]:
         return SearchFailure(f"no route with at most {max_turns} turns reaches it exactly")
     return SearchFailure(
         "nothing the vehicle can drive from the previous stop reaches it: it is walled off, "
