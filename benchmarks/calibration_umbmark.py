@@ -30,15 +30,12 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-
 from mission.calibrate import fit_calibration
 from mission.odometry_log import LapLogs, load_runs
 from mission.run_command import controller_params
 from vehicle.calibration import VehicleCalibration, apply_calibration
 from vehicle.params import ControllerParams
-from vehicle.sim.experiments import child_seed, paper_table, umbmark
-from vehicle.sim.profile import paper_profile
+from vehicle.sim.experiments import paper_table, seeded_unit, umbmark
 
 
 def calibrate_unit(unit: int, laps: int, tmp: Path, params: ControllerParams) -> VehicleCalibration:
@@ -63,9 +60,7 @@ def calibrate_unit(unit: int, laps: int, tmp: Path, params: ControllerParams) ->
 def true_parameters(unit: int, params: ControllerParams) -> VehicleCalibration:
     """The simulated unit's own diameters, gyro scale and drift (the turn's ratios as
     drawn): a calibration without error, to show the evaluation's floor."""
-    profile = paper_profile().sample_unit(
-        np.random.default_rng(child_seed(np.random.SeedSequence(unit), 0))
-    )
+    profile, _ = seeded_unit(unit)  # the unit umbmark(unit_seed=unit) drives
     return replace(
         VehicleCalibration.of(params),
         left_wheel_diameter_m=profile.left_effective_diameter_m,

@@ -163,7 +163,7 @@ class InProcessLink:
 
     @property
     def holds_line(self) -> bool:
-        return self.controller.params.improved.cross_track_per_m > 0
+        return self.controller.params.improved.holds_line
 
     @staticmethod
     def simulated(seed: int, *, profile_seed: int | None = None) -> InProcessLink:

@@ -271,6 +271,11 @@ class ImprovedParams:
     takeup_speed_mps: float = 0.01
     takeup_pivot_radps: float = math.radians(0.2)
 
+    @property
+    def holds_line(self) -> bool:
+        """Whether a line's planned line (``Line.reference``) is held, not only its heading."""
+        return self.cross_track_per_m > 0
+
 
 def improved_params() -> ImprovedParams:
     """The improved controller's settings (assumptions: the paper profile's nominal

@@ -161,7 +161,7 @@ class VehicleServer:
                     "nonce": client.nonce,
                     "simulated": self._place is not None,
                     # Lines may carry the planned line (Line.reference): it holds it.
-                    "holds_line": self.runtime.controller.params.improved.cross_track_per_m > 0,
+                    "holds_line": self.runtime.controller.params.improved.holds_line,
                 }
             )
             threading.Thread(

@@ -58,6 +58,19 @@ def _scalar(seed, params=None):
     return marks
 
 
+def _batch(seeds, rng_seed, params=None):
+    """The batch over the units of ``trackpilot run --seed k`` for ``seeds``."""
+    return simulate_batch(
+        OPS,
+        units=len(seeds),
+        profile=paper_profile(),
+        rng=np.random.default_rng(rng_seed),
+        start=(0, 0, 0),
+        params=params,
+        unit_arrays=units_from_seeds(seeds, paper_profile()),
+    )
+
+
 def test_units_of_the_runs_seeds_are_the_runs_vehicles():
     units = units_from_seeds(range(1, 6), paper_profile())
     for k, seed in enumerate(range(1, 6)):
@@ -104,14 +117,7 @@ def test_drawn_units_follow_the_profile_tolerances():
 
 def test_batch_and_scalar_agree_over_the_same_seeds():
     seeds = range(1, 61)
-    batch = simulate_batch(
-        OPS,
-        units=len(seeds),
-        profile=paper_profile(),
-        rng=np.random.default_rng(11),
-        start=(0, 0, 0),
-        unit_arrays=units_from_seeds(seeds, paper_profile()),
-    )
+    batch = _batch(seeds, 11)
     scalar = [_scalar(s) for s in seeds]
     for mark, nominal in (("A", P1), ("B", P2)):
         s_err = np.array([[m[mark].x_m - nominal[0], m[mark].y_m - nominal[1]] for m in scalar])
@@ -139,23 +145,8 @@ def test_batch_and_scalar_agree_with_a_calibration():
         ),
     )
     seeds = range(1, 41)
-    batch = simulate_batch(
-        OPS,
-        units=len(seeds),
-        profile=paper_profile(),
-        rng=np.random.default_rng(12),
-        start=(0, 0, 0),
-        params=params,
-        unit_arrays=units_from_seeds(seeds, paper_profile()),
-    )
-    plain = simulate_batch(
-        OPS,
-        units=len(seeds),
-        profile=paper_profile(),
-        rng=np.random.default_rng(12),
-        start=(0, 0, 0),
-        unit_arrays=units_from_seeds(seeds, paper_profile()),
-    )
+    batch = _batch(seeds, 12, params)
+    plain = _batch(seeds, 12)
     scalar = [_scalar(s, params) for s in seeds]
     s_err = np.array([[m["B"].x_m - P2[0], m["B"].y_m - P2[1]] for m in scalar])
     b_err = batch.truth["B"][:, :2] - np.array(P2)
