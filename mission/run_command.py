@@ -221,7 +221,8 @@ def run(
             "--calibration is for the in-process simulated vehicle; a vehicle over TCP "
             "takes its calibration on its own side (trackpilot vehicle serve --calibration)"
         )
-    calibrated = load_calibration(calibration)
+    calibrated_unit = load_calibrated_unit(calibration)
+    calibrated = calibrated_unit.calibration if calibrated_unit is not None else None
     if view and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         raise _fail(
             "--view needs a display; use --serve (and connect a viewer), or replay "
@@ -293,8 +294,7 @@ def run(
     if recorder is not None and predict:
         from mission.predict import predict_plan
 
-        unit = load_calibrated_unit(calibration)
-        stations = predict_plan(p, checked, runs=predict, unit=unit).stations
+        stations = predict_plan(p, checked, runs=predict, unit=calibrated_unit).stations
         recorder.log_prediction({s.id: s.ellipse() for s in stations})
     robot = SimulatedRobot(
         run_dir.robot_journal,
