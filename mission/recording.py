@@ -10,8 +10,12 @@ simulated step itself, so per-step values are buffered and sent as columns
 (``send_columns``) every few thousand steps.
 
 Reproducibility: the recording id is derived from the plan's hash and the seed, the
-wall-clock timelines are off, and no recording properties (with their start time)
-are sent, so the same plan and seed give the same file, byte for byte.
+wall-clock timelines are off, no recording properties (with their start time) are
+sent, the blueprint's views and containers have ids derived from their place in it,
+and every ``log`` call is its own chunk (rerun's batcher would otherwise cut chunks by
+wall-clock time). What rerun still stamps from the clock or a hash seed is rewritten
+when the recording closes (mission.rrd_canonical), so the same plan and seed give the
+same file, byte for byte.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from __future__ import annotations
 import math
 import uuid
 from dataclasses import dataclass
+from datetime import timedelta
 from pathlib import Path
 from typing import Any
 
@@ -137,7 +142,7 @@ def blueprint() -> rrb.Blueprint:
         rrb.TimeSeriesView(origin="signals/heading", name="Heading: estimate and truth (°)"),
         rrb.TimeSeriesView(origin="signals/gyro", name="Gyro rate and bias (°/s)"),
     )
-    return rrb.Blueprint(
+    layout = rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(site, rrb.TextLogView(origin="events", name="Events"), row_shares=[3, 1]),
             signals,
@@ -147,6 +152,21 @@ def blueprint() -> rrb.Blueprint:
         rrb.TimePanel(timeline="vehicle_time", play_state="following", state="collapsed"),
         collapse_panels=True,
     )
+    _number_blueprint(layout)
+    return layout
+
+
+def _number_blueprint(layout: rrb.Blueprint) -> None:
+    """Ids derived from each view's and container's place in the layout, in place of
+    rerun's random ones, so that the blueprint is the same in every recording."""
+
+    def visit(part: Any, place: str) -> None:
+        part.id = uuid.uuid5(uuid.NAMESPACE_URL, f"trackpilot:blueprint/{place}")
+        for k, child in enumerate(getattr(part, "contents", None) or []):
+            if hasattr(child, "id"):
+                visit(child, f"{place}/{k}")
+
+    visit(layout.root_container, "root")
 
 
 class Recorder:
@@ -166,7 +186,14 @@ class Recorder:
         self._plan = plan
         recording_id = str(uuid.uuid5(uuid.NAMESPACE_URL, f"trackpilot:{run_key}"))
         self.rec = rr.RecordingStream(
-            APPLICATION_ID, recording_id=recording_id, send_properties=False
+            APPLICATION_ID,
+            recording_id=recording_id,
+            send_properties=False,
+            # A chunk per log call: rerun's default batcher cuts by wall-clock time.
+            # (The per-step values come in large send_columns chunks anyway.)
+            batcher_config=rr.ChunkBatcherConfig(
+                flush_num_rows=1, flush_num_bytes=1, flush_tick=timedelta(days=1)
+            ),
         )
         self.rec.set_log_time_enabled(False)
         self.rec.set_log_tick_enabled(False)
@@ -175,6 +202,8 @@ class Recorder:
             self.rec.save(path, default_blueprint=blueprint())
         elif memory:
             self.rec.send_blueprint(blueprint())
+        self._live: list[Any] = []  # live sinks besides the file
+        self.warning: str | None = None  # set by close() if the file could not be rewritten
         self._rows: list[tuple[float, ...]] = []
         self._steps = 0
         self._last_time = -1.0
@@ -185,13 +214,23 @@ class Recorder:
     def serve_live(self, port: int = 9876) -> str:
         """Also stream to a gRPC server on loopback; the address a viewer connects to."""
         server = rr.GrpcServerSink(bind_ip="127.0.0.1", port=port)
-        sinks: list[Any] = [server]
+        self._also(server)
+        return str(server.uri)
+
+    def view_live(self, port: int = 9876) -> None:
+        """Spawn a viewer (it needs a display) and stream to it as well as to the file."""
+        self.rec.spawn(port=port, connect=False)
+        self._also(rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
+
+    def _also(self, sink: Any) -> None:
+        """Send to ``sink`` besides the file. Setting sinks starts them afresh (the file
+        too), so this is done before the run's first step, and the scenery goes again."""
+        self._live.append(sink)
+        sinks: list[Any] = list(self._live)
         if self.path is not None:
             sinks.insert(0, rr.FileSink(str(self.path)))
         self.rec.set_sinks(*sinks, default_blueprint=blueprint())
-        # A new sink starts empty: the static scenery goes to it again.
         self.log_site(self._checked)
-        return str(server.uri)
 
     # --- scenery -----------------------------------------------------------------
 
@@ -414,9 +453,20 @@ class Recorder:
         )
 
     def close(self) -> bytes | None:
-        """Flush everything; the bytes of an in-memory recording."""
+        """Flush everything and finish the file in its canonical form; the bytes of an
+        in-memory recording."""
         self.flush_steps()
         self.rec.flush()
         if self._memory is not None:
             return self._memory.drain_as_bytes()
+        # Disconnecting finishes the file sink (its footer); the rewrite needs the footer.
+        self.rec.disconnect()
+        if self.path is not None:
+            from mission.rrd_canonical import RecordingFormatError, canonicalise
+
+            try:
+                canonicalise(self.path)
+            except (RecordingFormatError, OSError) as exc:
+                # The file stays as rerun wrote it: complete, only not reproducible.
+                self.warning = f"recording left as rerun wrote it (not canonical): {exc}"
         return None

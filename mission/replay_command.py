@@ -157,12 +157,12 @@ def summarise(path: Path) -> RecordingSummary:
 
 
 def fingerprint(path: Path) -> str:
-    """A digest of what the recording holds, independent of rerun's row ids and batching.
+    """A digest of what the recording holds, independent of row ids and chunking.
 
-    rerun stamps every row with a unique, time-based ``RowId`` and gives blueprints
-    random ids, so two recordings of the same seeded run are not byte-identical files.
-    This digest covers everything else: each entity's rows, every component, every
-    timeline, in time order; two seeded runs must give the same one.
+    Each entity's rows, every component, every timeline: what a viewer or a script
+    reads. trackpilot's own files are reproduced byte for byte (mission.rrd_canonical);
+    this compares a file with rerun's own writing of it, or recordings that were
+    chunked differently.
     """
     import hashlib
 

@@ -359,6 +359,8 @@ def run(
             odometry.write(run_dir.path / name)
         if recorder is not None:
             recorder.close()
+            if recorder.warning:
+                _err.print(f"warning: {recorder.warning}", markup=False, highlight=False)
         if reporter is not None:
             reporter.close()
     _print_report(report, as_json)
@@ -469,7 +471,7 @@ def _recorder(
     name = "recording.rrd" if resumes == "0" else f"recording.resume-{resumes}.rrd"
     recorder = Recorder(run_dir.path / name, run_key=run_key, plan=p, checked=checked)
     if view:  # the display was checked before anything was created
-        recorder.rec.spawn(connect=True)
+        recorder.view_live()
     if serve:
         address = recorder.serve_live()
         _err.print(

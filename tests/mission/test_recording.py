@@ -3,6 +3,8 @@
 import json
 import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -82,15 +84,24 @@ def test_the_site_is_drawn_the_right_way_up(run_dir):
     assert scale and batch.column(scale[0]).to_pylist()[0][0] == [1.0, -1.0, 1.0]
 
 
-def test_a_seeded_run_is_reproduced(tmp_path, run_dir):
+def _run_in_own_process(out: Path, seed: int) -> bytes:
+    # Its own interpreter: rerun's ids and hash orders differ from process to process.
+    code = "import sys; from mission.cli import main; sys.argv[0] = 'trackpilot'; main()"
+    args = ["run", str(SMALL), "--seed", str(seed), "--out", str(out), "--json"]
+    done = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    return (out / "recording.rrd").read_bytes()
+
+
+def test_a_seeded_run_is_reproduced_byte_for_byte(tmp_path, run_dir):
     out, _ = run_dir
-    again = tmp_path / "again"
-    result = runner.invoke(app, ["run", str(SMALL), "--seed", "3", "--out", str(again)])
-    assert result.exit_code == 0
-    assert fingerprint(again / "recording.rrd") == fingerprint(out / "recording.rrd")
-    other = tmp_path / "other"
-    runner.invoke(app, ["run", str(SMALL), "--seed", "4", "--out", str(other)])
-    assert fingerprint(other / "recording.rrd") != fingerprint(out / "recording.rrd")
+    first = _run_in_own_process(tmp_path / "first", 3)
+    second = _run_in_own_process(tmp_path / "second", 3)
+    assert first == second
+    assert first == (out / "recording.rrd").read_bytes()  # and the same in this process
+    other = _run_in_own_process(tmp_path / "other", 4)
+    assert other != first
+    assert fingerprint(tmp_path / "other" / "recording.rrd") != fingerprint(out / "recording.rrd")
 
 
 def test_no_wall_clock_timeline(run_dir):
