@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 
 from mission.cli import app
 from mission.replay_command import fingerprint, summarise
+from mission.rrd_canonical import canonical_bytes
 
 ROOT = Path(__file__).parents[2]
 SMALL = ROOT / "tests" / "plans" / "small-room.yaml"
@@ -269,6 +270,66 @@ def test_live_serving_keeps_the_file_complete(tmp_path):
     summary = summarise(out / "recording.rrd")
     assert summary.steps > 2000 and len(summary.stations) == 3
     assert "/site/plan/boundary" in summary.entities  # the scenery reached the file too
+    data = (out / "recording.rrd").read_bytes()
+    assert canonical_bytes(data) == data  # and it was finished canonically
+
+
+@pytest.mark.skipif(
+    not _vulkan_available() and os.environ.get("CI") != "true",
+    reason="the stand-in viewer is rerun's headless one, which needs a Vulkan driver",
+)
+def test_view_streams_to_the_viewer_and_keeps_the_file(tmp_path, monkeypatch):
+    # A headless viewer already listening stands in for the spawned one: rerun's spawn
+    # finds the port taken and connects to what is there.
+    import socket
+    import time
+
+    from rerun.experimental import ViewerClient
+
+    import mission.recording as recording
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    binary = str(Path(sys.executable).with_name("rerun"))
+    viewer = subprocess.Popen(
+        [binary, "--headless", "--port", str(port), "--bind", "127.0.0.1", "--hide-welcome-screen"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=dict(os.environ, RERUN_ANALYTICS="0"),
+        start_new_session=True,
+    )
+    try:
+        client = None
+        for _ in range(300):
+            try:
+                client = ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")
+                client.get_state()
+                break
+            except Exception:
+                client = None
+                time.sleep(0.2)
+        assert client is not None, "the headless viewer did not start"
+        view_live = recording.Recorder.view_live
+        monkeypatch.setattr(
+            recording.Recorder, "view_live", lambda self, port_=0: view_live(self, port)
+        )
+        monkeypatch.setenv("DISPLAY", ":99")
+        out = tmp_path / "v"
+        result = runner.invoke(app, ["run", str(SMALL), "--seed", "3", "--out", str(out), "--view"])
+        assert result.exit_code == 0, result.output
+        summary = summarise(out / "recording.rrd")
+        assert summary.steps > 2000 and len(summary.stations) == 3  # the file, whole
+        ends: dict = {}
+        for _ in range(100):  # the viewer has every step too
+            ends = {t.name: t.end for r in client.get_state().recordings for t in r.timelines}
+            if (ends.get("step") or 0) >= summary.steps - 1:
+                break
+            time.sleep(0.2)
+        assert (ends.get("step") or 0) >= summary.steps - 1
+    finally:
+        os.killpg(viewer.pid, 15)
+        viewer.wait(timeout=30)
 
 
 def test_view_without_a_display_creates_nothing(tmp_path, monkeypatch):
