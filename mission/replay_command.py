@@ -203,6 +203,9 @@ def _viewer() -> str:
     return found
 
 
+NOTICES_S = 9.0  # how long rerun's headless viewer shows its start-up notices, and more
+
+
 def screenshot(files: list[Path], png: Path, at_s: float | None, timeout_s: float = 180.0) -> None:
     """Render the recording without a display, at ``at_s`` (default: the end), to ``png``.
 
@@ -239,7 +242,8 @@ def screenshot(files: list[Path], png: Path, at_s: float | None, timeout_s: floa
             env=env,
             start_new_session=True,  # a process group of its own: see _stop_group
         )
-        deadline = time.monotonic() + timeout_s
+        started = time.monotonic()
+        deadline = started + timeout_s
         try:
             client = None
             while client is None:
@@ -285,7 +289,9 @@ def screenshot(files: list[Path], png: Path, at_s: float | None, timeout_s: floa
                 duration=end_s if at_s is None else min(at_s, end_s),
                 play_state="paused",
             )
-            time.sleep(1.5)  # a few frames at the new time
+            # A few frames at the new time, and the viewer's start-up notices (drawn over
+            # the top right view for the first seconds) gone.
+            time.sleep(max(1.5, started + NOTICES_S - time.monotonic()))
             client.save_screenshot(str(png))
             wait_until = time.monotonic() + 30
             while not png.exists() and time.monotonic() < wait_until:
