@@ -19,7 +19,8 @@ What this relies on from the RRD format (rerun 0.41's ``re_log_encoding``): a 12
 stream header; messages of a 16-byte header (kind, length; little-endian u64) and a
 protobuf payload; an ``End`` message holding the ``RrdFooter`` and then a 32-byte
 stream footer (payload offset, payload size, xxh32 of the payload seeded with
-7850921, then ``RRF2FOOT`` and a version). A file that does not look like that is
+7850921, then ``RRF2FOOT`` and a version). A file that does not look like that, or
+whose footer does not match its checksum, or whose messages do not decode, is
 refused with :class:`RecordingFormatError` and left as it was.
 
 The rewrite needs every chunk's payload decoded, so it costs about as much as reading
@@ -279,14 +280,18 @@ def _read_ipc(raw: bytes) -> tuple[pa.Schema, list[pa.RecordBatch]]:
         raise RecordingFormatError(f"a chunk's Arrow data does not decode ({exc})") from exc
 
 
+def _lz4_decompress(raw: bytes, size: int | bytes | None) -> bytes:
+    # LZ4 expands at most 255 times: a larger size is damage, not data to allocate for.
+    if not isinstance(size, int) or size > 255 * len(raw) + 64:
+        raise RecordingFormatError("a compressed payload's size is missing or impossible")
+    return bytes(_LZ4.decompress(raw, decompressed_size=size).to_pybytes())
+
+
 def _payload(msg: list[_Field]) -> bytes:
     raw = _get_bytes(msg, 5, "a chunk's payload")
     compression = _get(msg, 2)
     if compression == _COMPRESSION_LZ4:
-        size = _get(msg, 3)
-        if not isinstance(size, int):
-            raise RecordingFormatError("a compressed chunk has no uncompressed size")
-        return bytes(_LZ4.decompress(raw, decompressed_size=size).to_pybytes())
+        return _lz4_decompress(raw, _get(msg, 3))
     if compression in (None, 0, _COMPRESSION_OFF):
         return raw
     raise RecordingFormatError(f"chunk compression {compression!r} is not one rerun 0.41 writes")
@@ -408,10 +413,7 @@ def _rewrite_manifest(
     part = _fields(_get_bytes(fields, 4, "a manifest's table"))
     raw = _get_bytes(part, 2, "a manifest's table")
     if _get(part, 3) == _COMPRESSION_LZ4:
-        size = _get(part, 4)
-        if not isinstance(size, int):
-            raise RecordingFormatError("a compressed manifest has no size")
-        raw = bytes(_LZ4.decompress(raw, decompressed_size=size).to_pybytes())
+        raw = _lz4_decompress(raw, _get(part, 4))
     schema, batches = _read_ipc(raw)
     table = pa.Table.from_batches(batches, schema=schema).combine_chunks()
     old_ids = [bytes(v) for v in table.column("chunk_id").to_pylist()]
@@ -469,6 +471,13 @@ def _frames(data: bytes) -> tuple[list[tuple[int, bytes]], bytes]:
             footer = data[off:]
             if len(footer) != _STREAM_FOOTER or footer[20:28] != b"RRF2FOOT":
                 raise RecordingFormatError("the stream footer is not rerun 0.41's")
+            # Checked before it is recomputed, so that a damaged footer is not made valid.
+            offset, length, crc = struct.unpack_from("<QQI", footer)
+            payload = frames[-1][1]
+            if (offset, length) != (start, size) or crc != xxh32(payload, _FOOTER_CRC_SEED):
+                raise RecordingFormatError(
+                    "the footer's checksum does not match: the file is damaged"
+                )
             return frames, footer
         if kind not in (_STORE_INFO, _ARROW, _ACTIVATE):
             raise RecordingFormatError(f"message kind {kind} is not one rerun 0.41 writes")
@@ -484,6 +493,13 @@ def canonical_bytes(data: bytes) -> bytes:
     pa.set_memory_pool(pa.system_memory_pool())
     try:
         return _canonical_bytes(data)
+    except RecordingFormatError:
+        raise
+    except (struct.error, pa.ArrowException, OSError, ValueError, IndexError, KeyError) as exc:
+        # Damaged data inside a well-framed file (a payload that does not decode).
+        raise RecordingFormatError(
+            f"a message does not decode ({type(exc).__name__}: {exc})"
+        ) from exc
     finally:
         pa.set_memory_pool(previous)
 

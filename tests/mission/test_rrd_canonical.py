@@ -1,6 +1,8 @@
 """Canonical recording files: the rewrite keeps what a recording holds and is accepted
 by rerun's own readers; its checksum is xxh32."""
 
+import contextlib
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -157,3 +159,39 @@ def test_stopped_and_resumed_runs_leave_canonical_files(tmp_path):
     for path in files:
         data = path.read_bytes()
         assert canonical_bytes(data) == data
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.data())
+def test_damaged_files_are_rewritten_or_refused_never_crash(raw_and_canonical, data):
+    # Bytes changed anywhere (a header, a length, a payload, the footer): the rewrite
+    # either succeeds or says what it cannot read; it never fails any other way.
+    _, canon = raw_and_canonical
+    damaged = bytearray(canon.read_bytes())
+    headers, off = [], 12  # where each message's 16-byte header is: the framing
+    while off + 16 <= len(damaged):
+        headers.append(off)
+        kind, size = struct.unpack_from("<QQ", damaged, off)
+        off += 16 + size
+        if kind == 0:
+            break
+    for _ in range(data.draw(st.integers(1, 4))):
+        where = data.draw(st.sampled_from(["anywhere", "header", "footer"]))
+        if where == "header":
+            at = data.draw(st.sampled_from(headers)) + data.draw(st.integers(0, 15))
+        elif where == "footer":
+            at = data.draw(st.integers(headers[-1], len(damaged) - 1))
+        else:
+            at = data.draw(st.integers(0, len(damaged) - 1))
+        damaged[at] = data.draw(st.integers(0, 255))
+    with contextlib.suppress(RecordingFormatError):
+        canonical_bytes(bytes(damaged))
+
+
+def test_a_damaged_footer_is_refused_not_made_valid(raw_and_canonical):
+    # The rewrite recomputes the checksum; it must not bless a footer that was damaged.
+    _, canon = raw_and_canonical
+    data = bytearray(canon.read_bytes())
+    data[-100] ^= 0x40  # inside the footer's manifest
+    with pytest.raises(RecordingFormatError, match="checksum does not match"):
+        canonical_bytes(bytes(data))
