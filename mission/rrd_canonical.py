@@ -33,7 +33,6 @@ from __future__ import annotations
 import os
 import struct
 import uuid
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -454,18 +453,19 @@ def _rewrite_manifest(
 # --- the file ------------------------------------------------------------------------
 
 
-def _frames(data: bytes) -> tuple[list[tuple[int, bytes]], bytes]:
-    """The messages (kind, payload) up to and including End; the stream footer."""
+def _frames(data: bytes) -> tuple[list[tuple[int, int, int]], bytes]:
+    """The messages (kind, payload start, payload size) up to and including End; the
+    stream footer. Offsets, not copies: a long mission's file is large."""
     if len(data) < _STREAM_HEADER or data[:4] != _FOURCC:
         raise RecordingFormatError("not an RRD file of rerun 0.23 or later")
-    frames: list[tuple[int, bytes]] = []
+    frames: list[tuple[int, int, int]] = []
     off = _STREAM_HEADER
     while off + _MESSAGE_HEADER <= len(data):
         kind, size = struct.unpack_from("<QQ", data, off)
         start = off + _MESSAGE_HEADER
         if start + size > len(data):
             raise RecordingFormatError("the last message is cut short (a crashed run?)")
-        frames.append((kind, data[start : start + size]))
+        frames.append((kind, start, size))
         off = start + size
         if kind == _END:
             footer = data[off:]
@@ -473,7 +473,7 @@ def _frames(data: bytes) -> tuple[list[tuple[int, bytes]], bytes]:
                 raise RecordingFormatError("the stream footer is not rerun 0.41's")
             # Checked before it is recomputed, so that a damaged footer is not made valid.
             offset, length, crc = struct.unpack_from("<QQI", footer)
-            payload = frames[-1][1]
+            payload = data[start : start + size]
             if (offset, length) != (start, size) or crc != xxh32(payload, _FOOTER_CRC_SEED):
                 raise RecordingFormatError(
                     "the footer's checksum does not match: the file is damaged"
@@ -486,6 +486,10 @@ def _frames(data: bytes) -> tuple[list[tuple[int, bytes]], bytes]:
 
 def canonical_bytes(data: bytes) -> bytes:
     """The canonical form of a finished recording's bytes (see the module's docstring)."""
+    return bytes(_canonical(data))
+
+
+def _canonical(data: bytes) -> bytearray:
     # pyarrow's default pool (mimalloc) is ten times slower than malloc at this pattern
     # of one large buffer per chunk on this project's machines (measured: 0.3 s vs
     # 0.03 s for an office-floor run's 11 MB); the pool changes no byte of the output.
@@ -504,58 +508,69 @@ def canonical_bytes(data: bytes) -> bytes:
         pa.set_memory_pool(previous)
 
 
-def _canonical_bytes(data: bytes) -> bytes:
+def _load_chunk(payload: bytes) -> tuple[bytes, _Chunk]:
+    """An Arrow message's store and chunk, decoded."""
+    fields = _fields(payload)
+    _, store = _store_of(_get_bytes(fields, 1, "a chunk's store"))
+    schema, batches = _read_ipc(_payload(fields))
+    if schema.get_field_index(_ROW_ID) < 0:
+        raise RecordingFormatError("a chunk has no row ids")
+    return store, _Chunk(fields, schema, batches)
+
+
+def _canonical_bytes(data: bytes) -> bytearray:
     frames, footer = _frames(data)
-    infos = [payload for kind, payload in frames if kind == _STORE_INFO]
+
+    def payload_of(i: int) -> bytes:
+        _, start, size = frames[i]
+        return data[start : start + size]
+
+    infos = [payload_of(i) for i, (kind, _, _) in enumerate(frames) if kind == _STORE_INFO]
     store_ids = _canonical_store_ids(infos)
 
     # Each store's chunks in logging order, put back where that store's chunks were.
-    chunks: dict[bytes, list[_Chunk]] = {}
+    # Two passes, so that only one chunk at a time is held decoded: the order first.
+    order: dict[bytes, list[tuple[bytes, int]]] = {}
     slots: list[bytes | None] = []
-    for kind, payload in frames:
-        if kind != _ARROW:
-            slots.append(None)
-            continue
-        fields = _fields(payload)
-        _, store = _store_of(_get_bytes(fields, 1, "a chunk's store"))
-        schema, batches = _read_ipc(_payload(fields))
-        if schema.get_field_index(_ROW_ID) < 0:
-            raise RecordingFormatError("a chunk has no row ids")
-        chunks.setdefault(store, []).append(_Chunk(fields, schema, batches))
+    for i, (kind, _, _) in enumerate(frames):
+        store = None
+        if kind == _ARROW:
+            store, chunk = _load_chunk(payload_of(i))
+            order.setdefault(store, []).append((chunk.order, i))
         slots.append(store)
-    queues: dict[bytes, Iterator[_Chunk]] = {
-        store: iter(sorted(items, key=lambda c: c.order)) for store, items in chunks.items()
-    }
+    queues = {store: iter(sorted(items)) for store, items in order.items()}
 
     ids = _Ids()
     out = bytearray(data[:_STREAM_HEADER])
     placed: dict[bytes, tuple[bytes, int, int, int]] = {}
     end_payload = b""
-    for (kind, payload), slot in zip(frames, slots, strict=True):
+    for i, (kind, _, _) in enumerate(frames):
         if kind == _ARROW:
+            slot = slots[i]
             assert slot is not None
-            chunk = next(queues[slot])
+            _, chunk = _load_chunk(payload_of(next(queues[slot])[1]))
             payload, chunk_id, uncompressed = _rewrite_chunk(chunk, ids, store_ids)
             offset = len(out) + _MESSAGE_HEADER  # the manifest's offsets skip the header
             placed[_chunk_id_from(chunk.fields)] = (chunk_id, offset, len(payload), uncompressed)
         elif kind == _STORE_INFO:
-            fields = _fields(payload)
+            fields = _fields(payload_of(i))
             info = _fields(_get_bytes(fields, 2, "a store info"))
             info = _set(info, 2, _store_id(_get_bytes(info, 2, "a store id"), store_ids))
             fields = _set(fields, 1, ids.row_message())
             payload = _encode(_set(fields, 2, _encode(info)))
         elif kind == _ACTIVATE:
-            fields = _fields(payload)
+            fields = _fields(payload_of(i))
             payload = _encode(
                 _set(fields, 1, _store_id(_get_bytes(fields, 1, "a blueprint id"), store_ids))
             )
         else:  # End: the footer, rewritten once every chunk has its place
+            end = _fields(payload_of(i))
             manifests = [
                 _rewrite_manifest(v, store_ids, placed)
-                for n, _, v in _fields(payload)
+                for n, _, v in end
                 if n == 1 and isinstance(v, bytes)
             ]
-            others = [f for f in _fields(payload) if f[0] != 1]
+            others = [f for f in end if f[0] != 1]
             manifests.sort(key=lambda m: m[0])
             payload = _encode([(1, 2, body) for _, body in manifests] + others)
             end_payload = payload
@@ -564,7 +579,7 @@ def _canonical_bytes(data: bytes) -> bytes:
     end_offset = len(out) - len(end_payload)
     out += struct.pack("<QQI", end_offset, len(end_payload), xxh32(end_payload, _FOOTER_CRC_SEED))
     out += footer[20:]
-    return bytes(out)
+    return out
 
 
 def _chunk_id_from(fields: list[_Field]) -> bytes:
@@ -590,7 +605,7 @@ def canonicalise(path: Path) -> None:
     so a full disk refuses the rewrite instead of tearing the file.
     """
     data = path.read_bytes()
-    canonical = canonical_bytes(data)
+    canonical = _canonical(data)
     if canonical == data:
         return
     with path.open("r+b") as f:
