@@ -396,9 +396,9 @@ def _rewrite_manifest(
 ) -> tuple[tuple[int, bytes], bytes]:
     """One RrdManifest with the new chunk ids, offsets and sizes; its sort key."""
     fields = _fields(manifest)
-    store = _get_bytes(fields, 1, "a manifest's store id")
-    key = _store_of(store)
-    fields = _set(fields, 1, _store_id(store, store_ids))
+    store = _store_id(_get_bytes(fields, 1, "a manifest's store id"), store_ids)
+    key = _store_of(store)  # (kind, canonical name): recordings first
+    fields = _set(fields, 1, store)
     # The stream's schema: its fields by name (rerun's own hash sorts them first, too).
     schema_msg = _fields(_get_bytes(fields, 2, "a manifest's schema"))
     stream_schema = ipc.read_schema(pa.py_buffer(_get_bytes(schema_msg, 1, "a manifest's schema")))
