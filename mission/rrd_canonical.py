@@ -596,10 +596,10 @@ def canonicalise(path: Path) -> None:
 
     The canonical bytes are made in memory first (a refused file is left untouched),
     then written over the file in one write. Writing a new file and renaming it over
-    the old one would be atomic, but costs 0.1-0.2 s more for an 11 MB recording on
-    this project's machines (a new file's blocks are allocated while the run's own
-    fsyncs go on; measured 0.04-0.18 s against 0.003 s in place), a third of what
-    recording may cost a run. What is given up: a process killed (SIGKILL, power)
+    the old one would be atomic, but costs 0.04-0.18 s for an 11 MB recording on this
+    project's machines against 0.003 s in place (measured at the end of runs; probably
+    the new file's block allocation behind the run log's fsyncs, not confirmed), a
+    third of what recording may cost a run. What is given up: a process killed (SIGKILL, power)
     inside that one write of a few milliseconds leaves a torn file, which replays like
     a crashed run's. A file that grows is given its space before anything is written,
     so a full disk refuses the rewrite instead of tearing the file.
