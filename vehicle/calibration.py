@@ -85,12 +85,7 @@ class VehicleCalibration:
     @staticmethod
     def load(path: Path) -> VehicleCalibration:
         """Read a calibration file; :class:`CalibrationError` saying what is wrong."""
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise CalibrationError(f"cannot read {path}: {exc.strerror or exc}") from None
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise CalibrationError(f"{path} is not JSON: {exc}") from None
+        data = _read_json(path)
         if not isinstance(data, dict) or data.get("format") != FORMAT:
             raise CalibrationError(
                 f'{path} is not a trackpilot calibration (no "format": "{FORMAT}"); '
@@ -110,13 +105,19 @@ class VehicleCalibration:
         return VehicleCalibration(**values)
 
 
+def _read_json(path: Path) -> object:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise CalibrationError(f"cannot read {path}: {exc.strerror or exc}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise CalibrationError(f"{path} is not JSON: {exc}") from None
+
+
 def calibration_sigma(path: Path) -> dict[str, float]:
     """The 1σ of each calibrated value, from the fit that ``trackpilot calibrate`` writes
     beside them (``"fit"``); empty for a calibration without one (taken as exact)."""
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CalibrationError(f"cannot read {path}: {exc}") from None
+    data = _read_json(path)
     fit = data.get("fit") if isinstance(data, dict) else None
     parameters = fit.get("parameters") if isinstance(fit, dict) else None
     if not isinstance(parameters, dict):
