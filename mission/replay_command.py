@@ -71,36 +71,35 @@ def readable(path: Path, scratch: Path) -> Path:
     A run that died leaves a recording without its footer (rerun reads those) and
     possibly with a half-written last frame (rerun refuses those): the copy drops it.
     """
-    import re
     import warnings
 
     from rerun.chunk import RrdReader
+
+    from mission.rrd_canonical import whole_messages_end
 
     warnings.filterwarnings("ignore", message="RRD file has no footer")
     try:
         RrdReader(path).stream().to_chunks()
         return path
     except Exception as exc:
-        match = re.search(r"payload \(start (\d+)", str(exc))
-        if match is None:
-            raise _fail(f"{path} cannot be read as a recording: {exc}") from None
-        start = int(match.group(1))
+        problem = exc
     data = path.read_bytes()
-    for header in (8, 16, 12, 24):  # the torn frame's header, then its missing payload
-        copy = scratch / path.name
-        copy.write_bytes(data[: start - header])
-        try:
-            RrdReader(copy).stream().to_chunks()
-            _err.print(
-                f"note: {path} ends in a half-written frame (the run did not end "
-                "cleanly); reading what is complete",
-                markup=False,
-                highlight=False,
-            )
-            return copy
-        except Exception:
-            continue
-    raise _fail(f"{path} is damaged beyond its last frame and cannot be read")
+    whole = whole_messages_end(data)
+    if whole >= len(data):  # nothing torn to drop: damaged otherwise
+        raise _fail(f"{path} cannot be read as a recording: {problem}")
+    copy = scratch / path.name
+    copy.write_bytes(data[:whole])
+    try:
+        RrdReader(copy).stream().to_chunks()
+    except Exception:
+        raise _fail(f"{path} is damaged beyond its last frame and cannot be read") from None
+    _err.print(
+        f"note: {path} ends in a half-written frame (the run did not end "
+        "cleanly); reading what is complete",
+        markup=False,
+        highlight=False,
+    )
+    return copy
 
 
 def _seconds(column: Any) -> list[float]:

@@ -33,6 +33,7 @@ from __future__ import annotations
 import os
 import struct
 import uuid
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,7 +41,14 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.ipc as ipc
 
-__all__ = ["EPOCH_NS", "RecordingFormatError", "canonical_bytes", "canonicalise", "xxh32"]
+__all__ = [
+    "EPOCH_NS",
+    "RecordingFormatError",
+    "canonical_bytes",
+    "canonicalise",
+    "whole_messages_end",
+    "xxh32",
+]
 
 #: The time part of every canonical row and chunk id, and the blueprint's log_time:
 #: 2026-01-01T00:00:00Z. (Chunk ids use the next nanosecond, so that no chunk id
@@ -453,35 +461,54 @@ def _rewrite_manifest(
 # --- the file ------------------------------------------------------------------------
 
 
-def _frames(data: bytes) -> tuple[list[tuple[int, int, int]], bytes]:
-    """The messages (kind, payload start, payload size) up to and including End; the
-    stream footer. Offsets, not copies: a long mission's file is large."""
-    if len(data) < _STREAM_HEADER or data[:4] != _FOURCC:
-        raise RecordingFormatError("not an RRD file of rerun 0.23 or later")
-    frames: list[tuple[int, int, int]] = []
+def _walk(data: bytes) -> Iterator[tuple[int, int, int]]:
+    """Each whole message (kind, payload start, payload size) after the stream header,
+    up to End; a message cut short (a crashed run's last) ends the walk."""
     off = _STREAM_HEADER
     while off + _MESSAGE_HEADER <= len(data):
         kind, size = struct.unpack_from("<QQ", data, off)
         start = off + _MESSAGE_HEADER
         if start + size > len(data):
-            raise RecordingFormatError("the last message is cut short (a crashed run?)")
-        frames.append((kind, start, size))
-        off = start + size
+            return
+        yield kind, start, size
         if kind == _END:
-            footer = data[off:]
-            if len(footer) != _STREAM_FOOTER or footer[20:28] != b"RRF2FOOT":
-                raise RecordingFormatError("the stream footer is not rerun 0.41's")
-            # Checked before it is recomputed, so that a damaged footer is not made valid.
-            offset, length, crc = struct.unpack_from("<QQI", footer)
-            payload = data[start : start + size]
-            if (offset, length) != (start, size) or crc != xxh32(payload, _FOOTER_CRC_SEED):
-                raise RecordingFormatError(
-                    "the footer's checksum does not match: the file is damaged"
-                )
-            return frames, footer
-        if kind not in (_STORE_INFO, _ARROW, _ACTIVATE):
+            return
+        off = start + size
+
+
+def whole_messages_end(data: bytes) -> int:
+    """Where a recording's last whole message ends (with the stream footer after End):
+    a crashed run's file cut there drops only its half-written last message."""
+    end = _STREAM_HEADER
+    for kind, start, size in _walk(data):
+        end = start + size + (_STREAM_FOOTER if kind == _END else 0)
+    return min(end, len(data))
+
+
+def _frames(data: bytes) -> tuple[list[tuple[int, int, int]], bytes]:
+    """The messages (kind, payload start, payload size) up to and including End; the
+    stream footer. Offsets, not copies: a long mission's file is large."""
+    if len(data) < _STREAM_HEADER or data[:4] != _FOURCC:
+        raise RecordingFormatError("not an RRD file of rerun 0.23 or later")
+    frames = list(_walk(data))
+    for kind, _, _ in frames:  # End, if there, is the last: the walk stops at it
+        if kind not in (_STORE_INFO, _ARROW, _ACTIVATE, _END):
             raise RecordingFormatError(f"message kind {kind} is not one rerun 0.41 writes")
-    raise RecordingFormatError("the file has no footer (a crashed run?)")
+    if not frames or frames[-1][0] != _END:
+        if whole_messages_end(data) < len(data):
+            raise RecordingFormatError("the last message is cut short (a crashed run?)")
+        raise RecordingFormatError("the file has no footer (a crashed run?)")
+    _, start, size = frames[-1]
+    footer = data[start + size :]
+    if len(footer) != _STREAM_FOOTER or footer[20:28] != b"RRF2FOOT":
+        raise RecordingFormatError("the stream footer is not rerun 0.41's")
+    # Checked before it is recomputed, so that a damaged footer is not made valid.
+    offset, length, crc = struct.unpack_from("<QQI", footer)
+    if (offset, length) != (start, size) or crc != xxh32(
+        data[start : start + size], _FOOTER_CRC_SEED
+    ):
+        raise RecordingFormatError("the footer's checksum does not match: the file is damaged")
+    return frames, footer
 
 
 def canonical_bytes(data: bytes) -> bytes:

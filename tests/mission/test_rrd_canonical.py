@@ -16,7 +16,13 @@ from typer.testing import CliRunner
 import mission.rrd_canonical as canonical
 from mission.cli import app
 from mission.replay_command import fingerprint
-from mission.rrd_canonical import RecordingFormatError, canonical_bytes, canonicalise, xxh32
+from mission.rrd_canonical import (
+    RecordingFormatError,
+    canonical_bytes,
+    canonicalise,
+    whole_messages_end,
+    xxh32,
+)
 
 ROOT = Path(__file__).parents[2]
 SMALL = ROOT / "tests" / "plans" / "small-room.yaml"
@@ -195,3 +201,17 @@ def test_a_damaged_footer_is_refused_not_made_valid(raw_and_canonical):
     data[-100] ^= 0x40  # inside the footer's manifest
     with pytest.raises(RecordingFormatError, match="checksum does not match"):
         canonical_bytes(bytes(data))
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # a torn file has none
+def test_a_torn_file_is_cut_back_to_its_whole_messages(raw_and_canonical, tmp_path):
+    _, canon = raw_and_canonical
+    data = canon.read_bytes()
+    assert whole_messages_end(data) == len(data)  # a finished file: nothing to drop
+    for fraction in (0.3, 0.6, 0.9):
+        torn = data[: int(len(data) * fraction)]
+        whole = whole_messages_end(torn)
+        assert 12 < whole < len(torn)
+        cut = tmp_path / f"cut-{fraction}.rrd"
+        cut.write_bytes(torn[:whole])
+        assert RrdReader(cut).stream().to_chunks()  # rerun reads what is left
