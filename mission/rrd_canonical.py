@@ -523,7 +523,7 @@ def _canonical(data: bytes) -> bytearray:
     previous = pa.default_memory_pool()
     pa.set_memory_pool(pa.system_memory_pool())
     try:
-        return _canonical_bytes(data)
+        return _rewrite(data)
     except RecordingFormatError:
         raise
     except (struct.error, pa.ArrowException, OSError, ValueError, IndexError, KeyError) as exc:
@@ -545,7 +545,7 @@ def _load_chunk(payload: bytes) -> tuple[bytes, _Chunk]:
     return store, _Chunk(fields, schema, batches)
 
 
-def _canonical_bytes(data: bytes) -> bytearray:
+def _rewrite(data: bytes) -> bytearray:
     frames, footer = _frames(data)
 
     def payload_of(i: int) -> bytes:
