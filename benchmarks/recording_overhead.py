@@ -3,6 +3,10 @@
 Prints JSON: wall seconds of `trackpilot run` on a bundled plan with --no-record and
 with the recording, the ratio, and the recording's size. Target: at most 1.30.
 
+The two are run in pairs, one right after the other, and the ratio is the median of
+the pairs' ratios: this machine's speed drifts by a quarter within minutes, which a
+ratio of the two medians takes for the recording's cost (that one is printed too).
+
     python benchmarks/recording_overhead.py [--plan plans/office-floor.yaml] [--repeat 3]
 """
 
@@ -43,13 +47,16 @@ def main() -> None:
         with_.append(timed(args.plan, tmp / f"rec-{k}", record=True))
     size = (tmp / "rec-0" / "recording.rrd").stat().st_size
     a, b = statistics.median(without), statistics.median(with_)
+    pairs = [w / o for w, o in zip(with_, without, strict=True)]
     print(
         json.dumps(
             {
                 "plan": args.plan,
                 "without_recording_s": round(a, 3),
                 "with_recording_s": round(b, 3),
-                "ratio": round(b / a, 3),
+                "ratio": round(statistics.median(pairs), 3),
+                "pair_ratios": [round(r, 3) for r in pairs],
+                "ratio_of_medians": round(b / a, 3),
                 "recording_mb": round(size / 1e6, 2),
                 "target_ratio": 1.30,
             },
