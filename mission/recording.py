@@ -11,11 +11,10 @@ simulated step itself, so per-step values are buffered and sent as columns
 
 Reproducibility: the recording id is derived from the plan's hash and the seed, the
 wall-clock timelines are off, no recording properties (with their start time) are
-sent, the blueprint's views and containers have ids derived from their place in it,
-and every ``log`` call is its own chunk (rerun's batcher would otherwise cut chunks by
-wall-clock time). What rerun still stamps from the clock or a hash seed is rewritten
-when the recording closes (mission.rrd_canonical), so the same plan and seed give the
-same file, byte for byte.
+sent, and the blueprint's views and containers have ids derived from their place in
+it, so the same plan and seed record the same content: every entity, component,
+timeline and value (docs/recording.md). The bytes of the file are rerun's own (its
+row ids and some orderings differ from process to process) and are not promised.
 """
 
 from __future__ import annotations
@@ -203,7 +202,6 @@ class Recorder:
         elif memory:
             self.rec.send_blueprint(blueprint())
         self._live: list[Any] = []  # live sinks besides the file
-        self.warning: str | None = None  # set by close() if the file could not be rewritten
         self._rows: list[tuple[float, ...]] = []
         self._steps = 0
         self._last_time = -1.0
@@ -453,20 +451,10 @@ class Recorder:
         )
 
     def close(self) -> bytes | None:
-        """Flush everything and finish the file in its canonical form; the bytes of an
-        in-memory recording."""
+        """Flush everything and finish the file; the bytes of an in-memory recording."""
         self.flush_steps()
         self.rec.flush()
         if self._memory is not None:
             return self._memory.drain_as_bytes()
-        # Disconnecting finishes the file sink (its footer); the rewrite needs the footer.
-        self.rec.disconnect()
-        if self.path is not None:
-            from mission.rrd_canonical import RecordingFormatError, canonicalise
-
-            try:
-                canonicalise(self.path)
-            except (RecordingFormatError, OSError) as exc:
-                # The file stays as rerun wrote it: complete, only not reproducible.
-                self.warning = f"recording left as rerun wrote it (not canonical): {exc}"
+        self.rec.disconnect()  # finishes the file sink (its footer)
         return None

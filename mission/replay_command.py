@@ -66,16 +66,15 @@ def recordings_in(target: Path) -> list[Path]:
 
 
 def readable(path: Path, scratch: Path) -> Path:
-    """``path``, or when its last frame was torn by a crash, a copy cut back to whole frames.
+    """``path``, or when its last frame was torn by a crash, a copy of its whole frames.
 
     A run that died leaves a recording without its footer (rerun reads those) and
-    possibly with a half-written last frame (rerun refuses those): the copy drops it.
+    possibly with a half-written last frame (rerun's reader refuses those). rerun's own
+    ``rrd filter --continue-on-error`` copies what is whole.
     """
     import warnings
 
     from rerun.chunk import RrdReader
-
-    from mission.rrd_canonical import whole_messages_end
 
     warnings.filterwarnings("ignore", message="RRD file has no footer")
     try:
@@ -83,16 +82,18 @@ def readable(path: Path, scratch: Path) -> Path:
         return path
     except Exception as exc:
         problem = exc
-    data = path.read_bytes()
-    whole = whole_messages_end(data)
-    if whole >= len(data):  # nothing torn to drop: damaged otherwise
-        raise _fail(f"{path} cannot be read as a recording: {problem}")
     copy = scratch / path.name
-    copy.write_bytes(data[:whole])
+    done = subprocess.run(
+        [_viewer(), "rrd", "filter", "--continue-on-error", str(path), "-o", str(copy)],
+        capture_output=True,
+        env={**os.environ, "RERUN_ANALYTICS": "0"},
+    )
     try:
+        if done.returncode != 0:
+            raise RuntimeError(done.stderr.decode(errors="replace")[-200:])
         RrdReader(copy).stream().to_chunks()
     except Exception:
-        raise _fail(f"{path} is damaged beyond its last frame and cannot be read") from None
+        raise _fail(f"{path} cannot be read as a recording: {problem}") from None
     _err.print(
         f"note: {path} ends in a half-written frame (the run did not end "
         "cleanly); reading what is complete",
@@ -159,9 +160,8 @@ def fingerprint(path: Path) -> str:
     """A digest of what the recording holds, independent of row ids and chunking.
 
     Each entity's rows, every component, every timeline: what a viewer or a script
-    reads. trackpilot's own files are reproduced byte for byte (mission.rrd_canonical);
-    this compares a file with rerun's own writing of it, or recordings that were
-    chunked differently.
+    reads: two runs of the same plan and seed give the same fingerprint, whatever
+    process made them and however rerun chunked and numbered their rows.
     """
     import hashlib
 
@@ -176,7 +176,7 @@ def fingerprint(path: Path) -> str:
         table = batch.select(keep)
         columns = {
             n: table.column(n).cast("int64").to_pylist()
-            if str(table.column(n).type).startswith("duration")
+            if str(table.column(n).type).startswith(("duration", "timestamp"))
             else table.column(n).to_pylist()
             for n in keep
         }

@@ -359,8 +359,6 @@ def run(
             odometry.write(run_dir.path / name)
         if recorder is not None:
             recorder.close()
-            if recorder.warning:
-                _err.print(f"warning: {recorder.warning}", markup=False, highlight=False)
         if reporter is not None:
             reporter.close()
     _print_report(report, as_json)

@@ -14,7 +14,6 @@ from typer.testing import CliRunner
 
 from mission.cli import app
 from mission.replay_command import fingerprint, summarise
-from mission.rrd_canonical import canonical_bytes
 
 ROOT = Path(__file__).parents[2]
 SMALL = ROOT / "tests" / "plans" / "small-room.yaml"
@@ -85,24 +84,58 @@ def test_the_site_is_drawn_the_right_way_up(run_dir):
     assert scale and batch.column(scale[0]).to_pylist()[0][0] == [1.0, -1.0, 1.0]
 
 
-def _run_in_own_process(out: Path, seed: int) -> bytes:
-    # Its own interpreter: rerun's ids and hash orders differ from process to process.
+def _run_in_own_process(out: Path, seed: int) -> Path:
+    # Its own interpreter: rerun's row ids and hash orders differ from process to process.
     code = "import sys; from mission.cli import main; sys.argv[0] = 'trackpilot'; main()"
     args = ["run", str(SMALL), "--seed", str(seed), "--out", str(out), "--json"]
     done = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
-    return (out / "recording.rrd").read_bytes()
+    return out / "recording.rrd"
 
 
-def test_a_seeded_run_is_reproduced_byte_for_byte(tmp_path, run_dir):
+def test_a_seeded_run_records_the_same_content(tmp_path, run_dir):
     out, _ = run_dir
-    first = _run_in_own_process(tmp_path / "first", 3)
-    second = _run_in_own_process(tmp_path / "second", 3)
+    first = fingerprint(_run_in_own_process(tmp_path / "first", 3))
+    second = fingerprint(_run_in_own_process(tmp_path / "second", 3))
     assert first == second
-    assert first == (out / "recording.rrd").read_bytes()  # and the same in this process
-    other = _run_in_own_process(tmp_path / "other", 4)
+    assert first == fingerprint(out / "recording.rrd")  # and the same in this process
+    other = fingerprint(_run_in_own_process(tmp_path / "other", 4))
     assert other != first
-    assert fingerprint(tmp_path / "other" / "recording.rrd") != fingerprint(out / "recording.rrd")
+
+
+def test_the_fingerprint_sees_one_changed_value(run_dir, tmp_path):
+    # The content test must be able to fail: one value changed in a copy of the
+    # recording (the station table's error), the fingerprint differs.
+    import rerun as rr
+
+    out, _ = run_dir
+    original = out / "recording.rrd"
+    copy = tmp_path / "changed.rrd"
+    shutil.copy(original, copy)
+    store = RrdReader(copy).recordings()[0]
+    rec = rr.RecordingStream("trackpilot", recording_id=store.recording_id)
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
+    rec.save(copy.with_name("extra.rrd"))
+    rec.set_time("vehicle_time", duration=1.0)
+    rec.log("site/stations/A", rr.AnyValues(error_m=123.0))
+    rec.disconnect()
+    merged = tmp_path / "merged.rrd"
+    done = subprocess.run(
+        [
+            str(Path(sys.executable).with_name("rerun")),
+            "rrd",
+            "merge",
+            str(copy),
+            str(copy.with_name("extra.rrd")),
+            "-o",
+            str(merged),
+        ],
+        capture_output=True,
+        env={**os.environ, "RERUN_ANALYTICS": "0"},
+    )
+    assert done.returncode == 0, done.stderr
+    assert fingerprint(merged) != fingerprint(original)
 
 
 def test_no_wall_clock_timeline(run_dir):
@@ -270,8 +303,6 @@ def test_live_serving_keeps_the_file_complete(tmp_path):
     summary = summarise(out / "recording.rrd")
     assert summary.steps > 2000 and len(summary.stations) == 3
     assert "/site/plan/boundary" in summary.entities  # the scenery reached the file too
-    data = (out / "recording.rrd").read_bytes()
-    assert canonical_bytes(data) == data  # and it was finished canonically
 
 
 @pytest.mark.skipif(
