@@ -29,10 +29,10 @@ from mission.plan.model import StationItem
 from mission.predict import mission_ops, predict_plan
 from vehicle.commands import LegsDown, LegsUp, Line, SetPose, Turn
 from vehicle.controller import Controller
-from vehicle.estimator import Pose
+from vehicle.pose import Pose
 from vehicle.sim.batch import BatchLine, BatchTurn
 from vehicle.sim.experiments import seeded_unit
-from vehicle.sim.loop import TruePose, run_commands
+from vehicle.sim.loop import run_commands
 from vehicle.sim.model import PhysicalVehicle
 
 ROOT = Path(__file__).parents[1]
@@ -41,12 +41,12 @@ ROOT = Path(__file__).parents[1]
 def loop_runs(plan, checked, runs: int) -> tuple[float, int]:
     """Seconds and control steps of ``runs`` single scalar missions."""
     ops, _ = mission_ops(plan, checked, 3.0)
-    start = (plan.start.x_m, plan.start.y_m, plan.start.heading_rad)
+    start = (plan.start.pose.x_m, plan.start.pose.y_m, plan.start.pose.heading_rad)
     steps = [0]
     began = time.perf_counter()
     for seed in range(1, runs + 1):
         unit, rng = seeded_unit(seed)
-        vehicle = PhysicalVehicle(unit, rng, pose=TruePose(*start))
+        vehicle = PhysicalVehicle(unit, rng, pose=Pose(*start))
         controller = Controller()
 
         def commands(controller=controller, vehicle=vehicle):

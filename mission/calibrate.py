@@ -23,6 +23,7 @@ import numpy as np
 
 from mission.odometry_log import OdometryRun
 from vehicle.calibration import VehicleCalibration
+from vehicle.pose import wrap_angle, wrap_angles
 
 __all__ = ["CalibrationFit", "FitError", "fit_calibration", "replay"]
 
@@ -191,7 +192,7 @@ def _anchored(run: OdometryRun, idx: np.ndarray, measured: np.ndarray) -> Odomet
 
 
 def _unwrap_near(angle: float, reference: float) -> float:
-    return reference + math.remainder(angle - reference, 2 * math.pi)
+    return reference + wrap_angle(angle - reference)
 
 
 def _levenberg_marquardt(
@@ -259,7 +260,7 @@ def fit_calibration(runs: list[OdometryRun], before: VehicleCalibration) -> Cali
             parts.append((pose[:, 1] - meas[:, 2]) / POSITION_SIGMA_M)
             heading = meas[:, 3]
             known = np.isfinite(heading)
-            diff = np.remainder(pose[known, 2] - heading[known] + math.pi, 2 * math.pi) - math.pi
+            diff = wrap_angles(pose[known, 2] - heading[known])
             parts.append(diff / HEADING_SIGMA_RAD)
         parts.append((theta - theta0) / prior_sigma)
         return np.concatenate(parts)

@@ -28,9 +28,8 @@ from mission.plan.model import Plan
 from mission.robot import RobotLink, SightingFailed, WorkOrder
 from mission.runfiles import RunDir
 from vehicle import LegsUp, Line, SetPose, Turn
-from vehicle.angles import wrap_angle
 from vehicle.commands import Command, Fix
-from vehicle.estimator import Pose
+from vehicle.pose import Pose, wrap_angle
 
 __all__ = ["Executor", "ExitCode", "MissionReport", "StationResult"]
 

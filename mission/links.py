@@ -17,8 +17,8 @@ import numpy as np
 from vehicle import Controller, EStop, Reset, Stop
 from vehicle.commands import Command
 from vehicle.controller import Event, EventKind, State, Status
+from vehicle.pose import Pose
 from vehicle.runtime import Runtime, SimClock
-from vehicle.sim.loop import TruePose
 from vehicle.sim.model import PhysicalVehicle
 
 __all__ = [
@@ -51,7 +51,7 @@ class LinkStatus:
     right_speed_mps: float = 0.0
     faults: tuple[str, ...] = ()
     time_s: float = 0.0
-    truth: TruePose | None = None  # the simulator's truth, when the vehicle is simulated
+    truth: Pose | None = None  # the simulator's truth, when the vehicle is simulated
 
     def to_json(self) -> dict[str, object]:
         out: dict[str, object] = {
@@ -74,9 +74,7 @@ class LinkStatus:
         return out
 
 
-def status_from_controller(
-    status: Status, time_s: float, truth: TruePose | None = None
-) -> LinkStatus:
+def status_from_controller(status: Status, time_s: float, truth: Pose | None = None) -> LinkStatus:
     return LinkStatus(
         state=status.state.value,
         x_m=status.pose.x_m,

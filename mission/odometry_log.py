@@ -28,8 +28,8 @@ import numpy as np
 from vehicle.controller import Status
 from vehicle.io import Outputs, Readings
 from vehicle.params import ControllerParams
+from vehicle.pose import Pose
 from vehicle.sim.experiments import LapHooks
-from vehicle.sim.loop import TruePose
 
 __all__ = ["LapLogs", "OdometryLog", "OdometryRun", "load_runs"]
 
@@ -87,7 +87,7 @@ class LapLogs:
         log = self.logs.setdefault(lap, OdometryLog(self._params))
         return lambda t, _readings, status, _outputs: log.observe(t, status)
 
-    def _measured(self, lap: int, time_s: float, truth: TruePose) -> None:
+    def _measured(self, lap: int, time_s: float, truth: Pose) -> None:
         self.logs[lap].measured(time_s, (truth.x_m, truth.y_m, truth.heading_rad))
 
     @property

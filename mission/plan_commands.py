@@ -23,6 +23,7 @@ from mission.plan import (
     load_plan,
 )
 from mission.plan.svg import render_svg
+from vehicle.pose import wrap_angle
 
 app = typer.Typer(help="Show and improve site plans.", no_args_is_help=True)
 
@@ -143,7 +144,7 @@ def show(
             step.describe(),
             f"{pose.x_m:.3f}",
             f"{pose.y_m:.3f}",
-            f"{math.degrees(pose.heading_rad) % 360:.0f}°",
+            f"{math.degrees(wrap_angle(pose.heading_rad)):.0f}°",
             "" if cl is None or step.kind in ("work", "legs_up") else f"{max(cl, 0.0):.2f}{flag}",
         )
     _out.print(table)

@@ -25,12 +25,12 @@ import numpy as np
 
 from mission.plan.check import CheckResult
 from mission.plan.compile import compile_plan
-from mission.plan.geometry import NominalPose
 from mission.plan.landmarks import SightingParams, check_covariance
 from mission.plan.model import Plan
 from vehicle.calibration import VehicleCalibration, apply_calibration
 from vehicle.commands import Turn
 from vehicle.params import ControllerParams
+from vehicle.pose import Pose
 from vehicle.sim.batch import (
     BatchCheck,
     BatchLine,
@@ -157,7 +157,7 @@ def mission_ops(
     return ops, nominal
 
 
-def _check_op(plan: Plan, landmark_ids: tuple[str, ...], pose: NominalPose) -> BatchCheck:
+def _check_op(plan: Plan, landmark_ids: tuple[str, ...], pose: Pose) -> BatchCheck:
     """What a check leaves: the filter's posterior from its landmarks' sightings."""
     found = [lm for i in landmark_ids if (lm := plan.site.landmark(i)) is not None]
     cov = check_covariance(found, pose.x_m, pose.y_m, pose.heading_rad, SightingParams())
@@ -191,7 +191,7 @@ def predict_plan(
     """Monte Carlo prediction of every station's error (see the module docstring)."""
     profile = profile or paper_profile()
     ops, nominal = mission_ops(plan, checked, profile.leg_travel_s)
-    start = (plan.start.x_m, plan.start.y_m, plan.start.heading_rad)
+    start = (plan.start.pose.x_m, plan.start.pose.y_m, plan.start.pose.heading_rad)
     began = time.perf_counter()
     # The units of `trackpilot run --seed k` for k = seed .. seed + runs - 1.
     units = units_from_seeds(range(seed, seed + runs), profile)

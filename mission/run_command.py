@@ -32,8 +32,8 @@ from vehicle.calibration import (
     calibration_sigma,
 )
 from vehicle.params import ControllerParams, improved_params
+from vehicle.pose import wrap_angle
 from vehicle.sim.experiments import run_rng, seeded_unit
-from vehicle.sim.loop import TruePose
 from vehicle.sim.model import PhysicalVehicle
 from vehicle.sim.total_station import TotalStation, TotalStationParams
 
@@ -86,7 +86,7 @@ def load_calibrated_unit(path: Path | None) -> CalibratedUnit | None:
 
 def simulated_link(
     seed: int,
-    start: TruePose,
+    start: Pose,
     *,
     resumes: int = 0,
     realtime: bool = False,
@@ -382,7 +382,7 @@ def open_simulated(
     A restored vehicle stands where the checkpoint left the one before it: at its true
     pose, with its legs as they were and its estimate as it was.
     """
-    start = TruePose(p.start.x_m, p.start.y_m, p.start.heading_rad)
+    start = p.start.pose
     if checkpoint is None:
         return simulated_link(
             seed,
@@ -395,14 +395,14 @@ def open_simulated(
     truth = checkpoint.get("truth") or [start.x_m, start.y_m, start.heading_rad]
     link = simulated_link(
         seed,
-        TruePose(*truth),
+        Pose(*truth),
         resumes=resumes,
         realtime=realtime,
         controller=controller,
         total_station=total_station,
         calibration=calibration,
     )
-    link.vehicle.place(TruePose(*truth), legs_down=checkpoint.get("legs") != "up")
+    link.vehicle.place(Pose(*truth), legs_down=checkpoint.get("legs") != "up")
     link.runtime.tick()
     est = checkpoint["estimated"]
     link.execute(SetPose(Pose(est[0], est[1], est[2])))
@@ -443,7 +443,7 @@ def _open_link(
         if link.simulated and checkpoint is None:
             # A served simulator starts wherever it was: put it at the plan's start, so
             # that its truth is in the site's frame.
-            refused = link.place_simulated(p.start.x_m, p.start.y_m, p.start.heading_rad)
+            refused = link.place_simulated(p.start.pose)
             if refused:
                 link.close()
                 raise _fail(f"cannot place the simulated vehicle at the start: {refused}")
@@ -575,7 +575,7 @@ class _Progress:
         line = (
             f"step {step.index}/{len(self._steps) - 1} {step.describe():<28} "
             f"stations {done}/{self._stations}  est ({status.x_m:7.3f}, {status.y_m:7.3f}, "
-            f"{math.degrees(status.heading_rad) % 360:5.1f}°)  t {status.time_s:7.1f} s"
+            f"{math.degrees(wrap_angle(status.heading_rad)):6.1f}°)  t {status.time_s:7.1f} s"
         )
         if self._live:
             _err.print(line, end="\r", markup=False, highlight=False)

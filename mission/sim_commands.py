@@ -16,7 +16,7 @@ from rich.table import Table
 from vehicle import Controller, LegsDown, LegsUp, Line, Pose, Turn
 from vehicle.commands import Command
 from vehicle.controller import EventKind
-from vehicle.sim import IdealVehicle, TruePose, ideal_params, run_commands
+from vehicle.sim import IdealVehicle, ideal_params, run_commands
 from vehicle.sim.experiments import (
     PAPER_RESULTS,
     ExperimentSummary,
@@ -51,7 +51,7 @@ def demo(
     if plant == "ideal":
         params = ideal_params()
         controller = Controller(params, pose=Pose(0.0, 0.0, 0.0))
-        vehicle: IdealVehicle | PhysicalVehicle = IdealVehicle(params, TruePose(0.0, 0.0, 0.0))
+        vehicle: IdealVehicle | PhysicalVehicle = IdealVehicle(params, Pose(0.0, 0.0, 0.0))
         result = run_commands(controller, vehicle, commands)
     elif plant == "paper":
         controller = Controller(pose=Pose(0.0, 0.0, 0.0))

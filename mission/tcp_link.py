@@ -16,8 +16,8 @@ from typing import Any
 
 from mission.links import LinkStatus, Outcome, Progress
 from vehicle.commands import Command, EStop, Stop
+from vehicle.pose import Pose
 from vehicle.protocol import MAX_LINE_BYTES, encode_command, encode_line
-from vehicle.sim.loop import TruePose
 
 __all__ = ["TcpLink", "parse_address"]
 
@@ -177,7 +177,7 @@ class TcpLink:
             right_speed_mps=float(s.get("right_speed_mps", 0.0)),
             faults=tuple(s.get("faults", ())),
             time_s=float(s.get("time_s", 0.0)),
-            truth=None if not truth else TruePose(truth["x_m"], truth["y_m"], truth["heading_rad"]),
+            truth=None if not truth else Pose(truth["x_m"], truth["y_m"], truth["heading_rad"]),
         )
 
     def execute(
@@ -243,10 +243,10 @@ class TcpLink:
         time.sleep(0.06)
         self.refresh()
 
-    def place_simulated(self, x_m: float, y_m: float, heading_rad: float) -> str | None:
+    def place_simulated(self, pose: Pose) -> str | None:
         """Put a simulated vehicle at a site pose; the reason when refused."""
         reply = self._request(
-            {"type": "sim_place", "x_m": x_m, "y_m": y_m, "heading_rad": heading_rad}
+            {"type": "sim_place", "x_m": pose.x_m, "y_m": pose.y_m, "heading_rad": pose.heading_rad}
         )
         return None if reply.get("type") == "accepted" else str(reply.get("reason"))
 

@@ -16,10 +16,10 @@ from rich.console import Console
 from mission.tcp_link import TcpLink, parse_address
 from vehicle import Controller
 from vehicle.commands import Command, LegsDown, LegsUp, Line, Turn
+from vehicle.pose import Pose
 from vehicle.runtime import MonotonicClock, Runtime
 from vehicle.server import ServerConfig, VehicleServer
 from vehicle.sim.experiments import child_seed
-from vehicle.sim.loop import TruePose
 from vehicle.sim.model import PhysicalVehicle
 from vehicle.sim.profile import paper_profile
 
@@ -107,7 +107,7 @@ def serve(
         return {"x_m": t.x_m, "y_m": t.y_m, "heading_rad": t.heading_rad}
 
     def place(x_m: float, y_m: float, heading_rad: float) -> None:
-        vehicle.place(TruePose(x_m, y_m, heading_rad), legs_down=False)
+        vehicle.place(Pose(x_m, y_m, heading_rad), legs_down=False)
 
     try:
         config = ServerConfig(bind=bind, port=port, secret=_secret(secret_file))

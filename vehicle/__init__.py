@@ -25,10 +25,10 @@ from vehicle.controller import (
     Status,
     StepResult,
 )
-from vehicle.estimator import Pose
 from vehicle.io import Outputs, Readings, VehicleIO
 from vehicle.legs import LegPosition
 from vehicle.params import ControllerParams
+from vehicle.pose import Pose
 
 __all__ = [
     "Command",

@@ -9,8 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from vehicle.estimator import Pose
 from vehicle.fusion import Measurement
+from vehicle.pose import Pose
 
 __all__ = [
     "Command",

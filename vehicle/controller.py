@@ -32,7 +32,7 @@ from vehicle.commands import (
     Turn,
 )
 from vehicle.encoder import EncoderFault, TrackOdometer
-from vehicle.estimator import Pose, PoseEstimator
+from vehicle.estimator import PoseEstimator
 from vehicle.fusion import Measurement, PoseFilter, check_measurement
 from vehicle.gyro import GyroBiasEstimator, gyro_rate_radps, gyro_saturated
 from vehicle.io import Outputs, Readings
@@ -40,6 +40,7 @@ from vehicle.kinematics import omega_from_tracks
 from vehicle.legs import LegPosition, LegsController, leg_position
 from vehicle.motion import CurveMove, LinearMove, TrackOrders
 from vehicle.params import ControllerParams
+from vehicle.pose import Pose, wrap_angle
 from vehicle.regulator import IncrementalPI
 from vehicle.slack import SlackModel
 from vehicle.valve import speed_to_volts
@@ -123,9 +124,9 @@ class OdometryStep(NamedTuple):
     mode: int  # 0 a line (eq. 9-11), 1 a curve (eq. 14-17), 2 a take-up (gyro heading only)
     radius_m: float  # the curve's radius, + left and - right (0 outside curves)
     reset: bool  # the estimate was set (start pose, fix) before this step
-    before_x_m: float  # the estimate before this step (heading unwrapped)
+    before_x_m: float  # the estimate before this step
     before_y_m: float
-    before_heading_rad: float
+    before_heading_rad: float  # wrapped to (-π, π]: the replay carries it on
     bias_age_s: float  # how old the estimate at rest is (the drift's lever)
 
 
@@ -511,7 +512,7 @@ class Controller:
             self._pose_reset,
             before_x,
             before_y,
-            before_heading,
+            wrap_angle(before_heading),
             self._bias_age_s,
         )
         self._pose_reset = False

@@ -13,20 +13,10 @@ here they are applied in the frame of the vehicle at the start of the turn
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
-from vehicle.angles import wrap_angle
+from vehicle.pose import Pose, wrap_angle
 
-__all__ = ["Pose", "PoseEstimator"]
-
-
-@dataclass(frozen=True, slots=True)
-class Pose:
-    """A pose in the site frame: metres, radians counter-clockwise from the x axis."""
-
-    x_m: float
-    y_m: float
-    heading_rad: float
+__all__ = ["PoseEstimator"]
 
 
 class PoseEstimator:

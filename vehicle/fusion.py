@@ -33,9 +33,8 @@ from dataclasses import astuple, dataclass
 
 import numpy as np
 
-from vehicle.angles import wrap_angle
-from vehicle.estimator import Pose
 from vehicle.params import FusionParams
+from vehicle.pose import Pose, wrap_angle
 
 __all__ = [
     "FaceSighting",

@@ -9,10 +9,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from vehicle.angles import wrap_angle
-from vehicle.estimator import Pose
 from vehicle.kinematics import omega_from_tracks, track_orders, track_orders_for_radius
 from vehicle.params import CurveMoveParams, LinearMoveParams
+from vehicle.pose import Pose, wrap_angle
 from vehicle.profile import profile_speed, should_stop
 from vehicle.regulator import IncrementalPI
 

@@ -19,8 +19,8 @@ from vehicle.commands import (
     Turn,
 )
 from vehicle.controller import Status
-from vehicle.estimator import Pose
 from vehicle.fusion import FaceSighting, MarkSighting, Measurement, PositionFix
+from vehicle.pose import Pose
 
 __all__ = [
     "MAX_LINE_BYTES",

@@ -15,10 +15,11 @@ import numpy as np
 import shapely
 
 from mission.plan.findings import Finding, Mark
-from mission.plan.geometry import ItemGeometry, NominalPose, footprint, trace_route
+from mission.plan.geometry import ItemGeometry, footprint, trace_route
 from mission.plan.landmarks import SightingParams, sight_problem, unfixed_axis
 from mission.plan.model import CheckItem, LineItem, Plan, StationItem, TurnItem, describe_item
 from vehicle.params import ControllerParams
+from vehicle.pose import wrap_angle
 
 __all__ = ["CheckResult", "EstimateParams", "Summary", "Thing", "check_plan", "site_geometry"]
 
@@ -198,7 +199,7 @@ def check_plan(
         )
     items = trace_route(plan, params.geometry)
     clearance = plan.vehicle.clearance_m
-    start = NominalPose(plan.start.x_m, plan.start.y_m, plan.start.heading_rad)
+    start = plan.start.pose
 
     # The start pose must be on the free floor.
     start_point = shapely.Point(start.x_m, start.y_m)
@@ -372,15 +373,15 @@ def _station_findings(plan: Plan, items: list[ItemGeometry]) -> list[Finding]:
                     )
                 )
         if item.heading_rad is not None and item.heading_mark is not None:
-            diff = abs(math.remainder(item.heading_rad - pose.heading_rad, 2 * math.pi))
+            diff = abs(wrap_angle(item.heading_rad - pose.heading_rad))
             if diff > 1e-6:
                 findings.append(
                     Finding.at(
                         item.heading_mark,
                         "error",
                         f"station {item.id}: the route arrives heading "
-                        f"{math.degrees(pose.heading_rad) % 360:.0f}°, not "
-                        f"{math.degrees(item.heading_rad) % 360:.0f}°",
+                        f"{math.degrees(wrap_angle(pose.heading_rad)):.0f}°, not "
+                        f"{math.degrees(wrap_angle(item.heading_rad)):.0f}°",
                     )
                 )
     return findings

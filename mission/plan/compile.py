@@ -10,10 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from mission.plan.geometry import ItemGeometry, NominalPose
+from mission.plan.geometry import ItemGeometry
 from mission.plan.model import CheckItem, LineItem, Plan, RouteItem, StationItem, TurnItem
 from vehicle.commands import Command, LegsDown, LegsUp, Line, SetPose, Turn
-from vehicle.estimator import Pose
+from vehicle.pose import Pose
 
 __all__ = ["Step", "StepKind", "compile_plan"]
 
@@ -27,7 +27,7 @@ class Step:
     index: int
     kind: StepKind
     command: Command | None  # None for "work"
-    pose_after: NominalPose
+    pose_after: Pose
     item: RouteItem | None  # None for the opening set_pose
     station: StationItem | None = None
     check: CheckItem | None = None
@@ -58,7 +58,7 @@ class Step:
 
 def compile_plan(plan: Plan, items: list[ItemGeometry]) -> list[Step]:
     """The mission's steps; ``items`` is ``trace_route(plan, ...)``."""
-    start = NominalPose(plan.start.x_m, plan.start.y_m, plan.start.heading_rad)
+    start = plan.start.pose
     steps: list[Step] = [
         Step(0, "set_pose", SetPose(Pose(start.x_m, start.y_m, start.heading_rad)), start, None)
     ]

@@ -21,21 +21,12 @@ import numpy as np
 import shapely
 
 from mission.plan.model import LineItem, Plan, RouteItem, TurnItem
-from vehicle.angles import wrap_angle
 from vehicle.params import GeometryParams
+from vehicle.pose import Pose, wrap_angle
 
-__all__ = ["ItemGeometry", "NominalPose", "footprint", "trace_route"]
+__all__ = ["ItemGeometry", "footprint", "trace_route"]
 
 TURN_STEP_RAD = math.radians(5.0)
-
-
-@dataclass(frozen=True, slots=True)
-class NominalPose:
-    """Where the plan puts the vehicle: metres, radians."""
-
-    x_m: float
-    y_m: float
-    heading_rad: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -43,15 +34,15 @@ class ItemGeometry:
     """One route item: poses before and after, its centre path and swept footprint."""
 
     item: RouteItem
-    before: NominalPose
-    after: NominalPose
+    before: Pose
+    after: Pose
     path: np.ndarray  # (k, 2) centre points
     hulls: np.ndarray  # shapely polygons whose union is the swept footprint
     sag_m: float  # how much the hulls may fall short of the true swept area
     length_m: float  # length of the centre path
 
 
-def footprint(pose: NominalPose, length_m: float, width_m: float) -> np.ndarray:
+def footprint(pose: Pose, length_m: float, width_m: float) -> np.ndarray:
     """The four corners of the footprint at ``pose`` (counter-clockwise), shape (4, 2)."""
     return np.asarray(
         footprints(np.array([[pose.x_m, pose.y_m, pose.heading_rad]]), length_m, width_m)[0]
@@ -69,7 +60,7 @@ def footprints(poses: np.ndarray, length_m: float, width_m: float) -> np.ndarray
 
 
 def _turn_path(
-    before: NominalPose, direction: int, along_m: float, cross_m: float
+    before: Pose, direction: int, along_m: float, cross_m: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Centre points and headings of a turn, at ``TURN_STEP_RAD`` steps."""
     n = max(2, math.ceil((math.pi / 2) / TURN_STEP_RAD))
@@ -89,15 +80,15 @@ def trace_route(plan: Plan, geometry: GeometryParams) -> list[ItemGeometry]:
     footprint and every hull of the whole route in one vectorised shapely call.
     """
     v = plan.vehicle
-    pose = NominalPose(plan.start.x_m, plan.start.y_m, plan.start.heading_rad)
+    pose = plan.start.pose
     hl, hw = v.length_m / 2, v.width_m / 2
     samples: list[np.ndarray] = []  # per item: (k, 3) poses along it
-    partial: list[tuple[RouteItem, NominalPose, NominalPose, np.ndarray, float, float]] = []
+    partial: list[tuple[RouteItem, Pose, Pose, np.ndarray, float, float]] = []
     for item in plan.route:
         before = pose
         if isinstance(item, LineItem):
             c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
-            pose = NominalPose(
+            pose = Pose(
                 pose.x_m + c * item.distance_m, pose.y_m + s * item.distance_m, pose.heading_rad
             )
             poses = np.array(
@@ -112,7 +103,7 @@ def trace_route(plan: Plan, geometry: GeometryParams) -> list[ItemGeometry]:
             along, cross = geometry.turn_displacement_m(radius)
             path, headings = _turn_path(before, item.direction, along, cross)
             poses = np.column_stack([path, headings])
-            pose = NominalPose(
+            pose = Pose(
                 float(path[-1, 0]),
                 float(path[-1, 1]),
                 wrap_angle(before.heading_rad + item.angle_rad),

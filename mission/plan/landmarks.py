@@ -19,8 +19,8 @@ import numpy as np
 import shapely
 
 from mission.plan.model import Landmark
-from vehicle.angles import wrap_angle
 from vehicle.fusion import FaceSighting, MarkSighting, Measurement
+from vehicle.pose import wrap_angle
 
 __all__ = [
     "SightingParams",

@@ -25,13 +25,14 @@ from mission.plan.model import (
     Plan,
     RouteItem,
     Site,
-    StartPose,
+    Start,
     StationItem,
     TurnItem,
     VehicleSpec,
     Wall,
 )
 from mission.plan.source import Node, NodeMap, NodeScalar, NodeSeq, parse_yaml, read_text
+from vehicle.pose import Pose
 
 __all__ = ["LoadResult", "load_plan", "parse_plan"]
 
@@ -509,7 +510,7 @@ def _read_heading(r: _Reader, node: Node, what: str) -> float:
     return math.radians(round(degrees / 90.0) * 90.0)
 
 
-def _read_start(r: _Reader, node: Node) -> StartPose:
+def _read_start(r: _Reader, node: Node) -> Start:
     found = r.mapping(node, "start", ("x", "y", "heading"), ())
     lim = MAX_COORDINATE_M
     values: dict[str, float] = {}
@@ -522,7 +523,7 @@ def _read_start(r: _Reader, node: Node) -> StartPose:
             values["heading"] = _read_heading(r, found["heading"][1], "start heading")
     if len(values) != 3:
         raise _Invalid()
-    return StartPose(values["x"], values["y"], values["heading"], node.mark)
+    return Start(Pose(values["x"], values["y"], values["heading"]), node.mark)
 
 
 _ROUTE_KINDS = ("line", "turn", "station", "check")

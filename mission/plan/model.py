@@ -11,6 +11,7 @@ import math
 from dataclasses import dataclass, field
 
 from mission.plan.findings import Mark
+from vehicle.pose import Pose
 
 __all__ = [
     "CheckItem",
@@ -20,7 +21,7 @@ __all__ = [
     "Plan",
     "RouteItem",
     "Site",
-    "StartPose",
+    "Start",
     "StationItem",
     "TurnItem",
     "VehicleSpec",
@@ -95,12 +96,10 @@ class VehicleSpec:
 
 
 @dataclass(frozen=True, slots=True)
-class StartPose:
-    """Where the vehicle starts; the heading is a multiple of 90°."""
+class Start:
+    """Where the vehicle starts (its heading a multiple of 90°), and where the plan says so."""
 
-    x_m: float
-    y_m: float
-    heading_rad: float
+    pose: Pose
     mark: Mark
 
 
@@ -163,7 +162,7 @@ class Plan:
     version: int
     name: str
     site: Site
-    start: StartPose
+    start: Start
     route: tuple[RouteItem, ...]
     vehicle: VehicleSpec = field(default_factory=VehicleSpec)
     tolerance_m: float = 0.05

@@ -199,8 +199,8 @@ def render_svg(
                 'stroke="#222"/>'
             )
     # Start and stations.
-    sx, sy = c.xy(plan.start.x_m, plan.start.y_m)
-    hd = plan.start.heading_rad
+    sx, sy = c.xy(plan.start.pose.x_m, plan.start.pose.y_m)
+    hd = plan.start.pose.heading_rad
     tip = (sx + 16 * math.cos(hd), sy - 16 * math.sin(hd))
     left = (sx + 9 * math.cos(hd + 2.5), sy - 9 * math.sin(hd + 2.5))
     right = (sx + 9 * math.cos(hd - 2.5), sy - 9 * math.sin(hd - 2.5))

@@ -21,9 +21,10 @@ from functools import cached_property
 import numpy as np
 import shapely
 
-from mission.plan.geometry import NominalPose, footprints
+from mission.plan.geometry import footprints
 from mission.plan.model import VehicleSpec
 from vehicle.params import GeometryParams
+from vehicle.pose import Pose
 
 __all__ = ["HEADING_UNITS", "PlannerParams", "SiteField", "heading_index"]
 
@@ -174,7 +175,7 @@ class SiteField:
     def _turn_hits(self, heading: int, direction: int, radius_m: float) -> np.ndarray:
         r = self.params.resolution_m
         swept = turn_sweep(
-            NominalPose(0.0, 0.0, heading * math.pi / 2),
+            Pose(0.0, 0.0, heading * math.pi / 2),
             direction,
             self.vehicle,
             self.geometry.turn_displacement_m(radius_m),
@@ -201,7 +202,7 @@ def _correlate(image: np.ndarray, kernel: np.ndarray) -> np.ndarray:
 
 
 def turn_sweep(
-    start: NominalPose, direction: int, vehicle: VehicleSpec, displacement: tuple[float, float]
+    start: Pose, direction: int, vehicle: VehicleSpec, displacement: tuple[float, float]
 ) -> shapely.Geometry:
     """The area the footprint sweeps in a 90° turn (plan geometry's 5° steps)."""
     along, cross = displacement

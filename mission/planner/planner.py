@@ -365,7 +365,7 @@ def route_plan(
         )
     params = params or PlannerParams()
     planner = _Planner(plan, params, geometry or GeometryParams())
-    start = (plan.start.x_m, plan.start.y_m, heading_index(plan.start.heading_rad))
+    start = (plan.start.pose.x_m, plan.start.pose.y_m, heading_index(plan.start.pose.heading_rad))
     given = _targets_of(plan)
     orders = [given]
     if order == "best":
@@ -425,8 +425,8 @@ def _operator_legs(plan: Plan, field: SiteField) -> list[tuple[Leg, Target]]:
     """The plan's route cut at its stations, each leg with its fixed target."""
     items = trace_route(plan, field.geometry)
     out: list[tuple[Leg, Target]] = []
-    start = (plan.start.x_m, plan.start.y_m)
-    heading = heading_index(plan.start.heading_rad)
+    start = (plan.start.pose.x_m, plan.start.pose.y_m)
+    heading = heading_index(plan.start.pose.heading_rad)
     lengths: list[float] = [0.0]
     turns: list[int] = []
     radii: list[float] = []

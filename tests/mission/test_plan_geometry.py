@@ -8,8 +8,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from mission.plan import check_plan, parse_plan
-from mission.plan.geometry import NominalPose, footprint, trace_route
+from mission.plan.geometry import footprint, trace_route
 from vehicle.params import GeometryParams
+from vehicle.pose import Pose
 
 SITE = """plan: 1
 name: geometry
@@ -64,7 +65,7 @@ def test_turn_sweep_covers_every_footprint_along_it():
     g = trace_route(plan("  - turn: left"), GeometryParams())[0]
     swept = shapely.buffer(shapely.union_all(g.hulls), g.sag_m + 1e-9)
     for phi in [k * math.pi / 2 / 37 for k in range(38)]:
-        pose = NominalPose(1.8 * math.sin(phi), 1.5 * (1 - math.cos(phi)), phi)
+        pose = Pose(1.8 * math.sin(phi), 1.5 * (1 - math.cos(phi)), phi)
         assert swept.covers(shapely.Polygon(footprint(pose, 2.2, 1.3)))
 
 

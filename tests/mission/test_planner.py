@@ -259,10 +259,10 @@ def test_field_clearance_matches_the_exact_distance():
     )
     along_x, _ = field.line_clearance_m
     rng = np.random.default_rng(3)
-    from mission.plan.geometry import NominalPose
+    from vehicle.pose import Pose
 
     for x, y in rng.uniform([3, 3], [27, 17], size=(40, 2)):
-        fp = shapely.Polygon(footprint(NominalPose(x, y, 0.0), 2.2, 1.3))
+        fp = shapely.Polygon(footprint(Pose(x, y, 0.0), 2.2, 1.3))
         exact = min(fp.distance(things[0].geometry), fp.distance(boundary.exterior))
         if fp.intersects(things[0].geometry) or not fp.within(boundary):
             exact = 0.0

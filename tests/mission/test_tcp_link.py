@@ -16,9 +16,9 @@ from vehicle import Controller, Line, Turn
 from vehicle.commands import Fix
 from vehicle.fusion import PositionFix
 from vehicle.params import ControllerParams, improved_params
+from vehicle.pose import Pose
 from vehicle.runtime import MonotonicClock, Runtime
 from vehicle.server import ServerConfig, VehicleServer, is_loopback
-from vehicle.sim.loop import TruePose
 from vehicle.sim.model import PhysicalVehicle
 from vehicle.sim.profile import paper_profile
 
@@ -44,7 +44,7 @@ def served(request):
             "y_m": vehicle.truth.y_m,
             "heading_rad": vehicle.truth.heading_rad,
         },
-        place=lambda x, y, h: vehicle.place(TruePose(x, y, h), legs_down=False),
+        place=lambda x, y, h: vehicle.place(Pose(x, y, h), legs_down=False),
     )
     runtime.start()
     server.start()
@@ -106,7 +106,7 @@ def test_a_mission_step_over_the_link(served):
     link = TcpLink.connect("127.0.0.1", server.port)
     try:
         assert link.simulated
-        assert link.place_simulated(1.0, 2.0, 0.0) is None
+        assert link.place_simulated(Pose(1.0, 2.0, 0.0)) is None
         outcome = link.execute(Line(0.3))
         assert outcome.kind == "done"
         assert outcome.status.x_m == pytest.approx(0.3, abs=0.01)

@@ -9,8 +9,8 @@ import pytest
 from vehicle.calibration import VehicleCalibration, apply_calibration
 from vehicle.commands import Line, SetPose, Turn
 from vehicle.controller import Controller
-from vehicle.estimator import Pose
 from vehicle.params import ControllerParams
+from vehicle.pose import Pose
 from vehicle.sim.batch import (
     BatchLine,
     BatchRest,

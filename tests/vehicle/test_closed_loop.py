@@ -5,16 +5,14 @@ import math
 import pytest
 
 from vehicle import Controller, LegsDown, LegsUp, Line, Pose, Turn
-from vehicle.sim import IdealVehicle, TruePose, ideal_params, run_commands
+from vehicle.sim import IdealVehicle, ideal_params, run_commands
 
 
 def run(commands, pose=None, counts=(0, 0)):
     pose = pose or Pose(0.0, 0.0, 0.0)
     params = ideal_params()
     ctl = Controller(params, pose=pose)
-    veh = IdealVehicle(
-        params, TruePose(pose.x_m, pose.y_m, pose.heading_rad), initial_counts=counts
-    )
+    veh = IdealVehicle(params, Pose(pose.x_m, pose.y_m, pose.heading_rad), initial_counts=counts)
     result = run_commands(ctl, veh, commands)
     assert result.completed, result.reason
     return ctl, veh

@@ -4,7 +4,8 @@ import math
 
 import pytest
 
-from vehicle.estimator import Pose, PoseEstimator
+from vehicle.estimator import PoseEstimator
+from vehicle.pose import Pose
 
 
 def test_straight_line():

@@ -7,9 +7,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from vehicle.commands import Line, Turn
-from vehicle.estimator import Pose
 from vehicle.motion import LinearMove, heading_hold
 from vehicle.params import ControllerParams, LinearMoveParams, improved_params
+from vehicle.pose import Pose
 from vehicle.sim.experiments import child_seed, run_experiment
 from vehicle.slack import SlackModel
 

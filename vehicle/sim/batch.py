@@ -32,6 +32,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from vehicle.params import ControllerParams
+from vehicle.pose import wrap_angles
 from vehicle.sim.profile import VehicleProfile
 
 __all__ = [
@@ -99,10 +100,6 @@ class BatchResult:
     estimate: dict[str, np.ndarray]
     vehicle_steps: int
     units: int
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 def _profile_speed(
@@ -484,7 +481,7 @@ class _Units:
             u = np.array([math.cos(op.heading_rad), math.sin(op.heading_rad)])
             distance = (op.end_xy[0] - self.ex) * u[0] + (op.end_xy[1] - self.ey) * u[1]
             direction = np.where(distance >= 0.0, 1.0, -1.0)
-            start_x, start_y, start_th = self.ex.copy(), self.ey.copy(), _wrap(self.eth)
+            start_x, start_y, start_th = self.ex.copy(), self.ey.copy(), wrap_angles(self.eth)
             goal = np.abs(distance)
         else:
             direction = np.full(n, 1.0 if op.angle_rad >= 0 else -1.0)
@@ -558,7 +555,7 @@ class _Units:
                 measured = 0.5 * (self.odo_l + self.odo_r)
                 stop = driving & (remaining <= 0.5 * np.abs(measured) * dt)
                 omega_est = (self.odo_r - self.odo_l) / r  # eq. (3)
-                hold = lp.k_omega * (0.0 - omega_est) + lp.k_heading_per_s * _wrap(
+                hold = lp.k_omega * (0.0 - omega_est) + lp.k_heading_per_s * wrap_angles(
                     start_th - self.eth
                 )  # eq. (8)
                 hold = np.clip(hold, -lp.max_omega_radps, lp.max_omega_radps)

@@ -13,12 +13,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from vehicle.angles import wrap_angle
 from vehicle.commands import Command, Line, SetPose, Turn
 from vehicle.controller import Controller
-from vehicle.estimator import Pose
 from vehicle.params import ControllerParams
-from vehicle.sim.loop import StepObserver, TruePose, run_commands
+from vehicle.pose import Pose, wrap_angle
+from vehicle.sim.loop import StepObserver, run_commands
 from vehicle.sim.model import PhysicalVehicle
 from vehicle.sim.profile import VehicleProfile, paper_profile
 
@@ -75,7 +74,7 @@ class RunOutcome:
     """One run: the estimate and the truth at the end, in the frame of the start."""
 
     estimated: Pose
-    true: TruePose
+    true: Pose
     completed: bool
     reason: str
 
@@ -97,7 +96,7 @@ class ExperimentSummary:
     runs: int
     position_error_p95_m: float
     heading_error_p95_deg: float
-    mean_true_end: TruePose
+    mean_true_end: Pose
     failed_runs: int
 
     def to_json(self) -> dict[str, object]:
@@ -152,11 +151,11 @@ def run_rng(seed: int, purpose: str, resumes: int = 0) -> np.random.Generator:
     return np.random.default_rng(child_seed(root, _STREAMS[purpose] + resumes))
 
 
-def _relative(pose: TruePose, origin: TruePose) -> TruePose:
+def _relative(pose: Pose, origin: Pose) -> Pose:
     """``pose`` in the frame of ``origin``."""
     c, s = math.cos(origin.heading_rad), math.sin(origin.heading_rad)
     dx, dy = pose.x_m - origin.x_m, pose.y_m - origin.y_m
-    return TruePose(
+    return Pose(
         c * dx + s * dy, -s * dx + c * dy, wrap_angle(pose.heading_rad - origin.heading_rad)
     )
 
@@ -207,7 +206,7 @@ def _summarise(name: str, slack: str, outcomes: list[RunOutcome]) -> ExperimentS
     mean_heading = (
         math.atan2(sum(math.sin(h) for h in hs), sum(math.cos(h) for h in hs)) if hs else math.nan
     )
-    mean = TruePose(
+    mean = Pose(
         float(np.mean(xs)) if xs else math.nan, float(np.mean(ys)) if ys else math.nan, mean_heading
     )
     return ExperimentSummary(
@@ -300,7 +299,7 @@ def systematic_only(unit: VehicleProfile) -> VehicleProfile:
     )
 
 
-LapHooks = tuple[Callable[[int], StepObserver], Callable[[int, float, TruePose], None]]
+LapHooks = tuple[Callable[[int], StepObserver], Callable[[int, float, Pose], None]]
 
 
 def umbmark(

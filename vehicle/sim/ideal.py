@@ -11,7 +11,7 @@ import math
 
 from vehicle.io import Outputs, Readings
 from vehicle.params import ControllerParams, GeometryParams
-from vehicle.sim.loop import TruePose
+from vehicle.pose import Pose, wrap_angle
 from vehicle.valve import volts_to_speed
 
 __all__ = ["IdealVehicle", "ideal_params"]
@@ -36,12 +36,12 @@ class IdealVehicle:
     def __init__(
         self,
         params: ControllerParams | None = None,
-        pose: TruePose | None = None,
+        pose: Pose | None = None,
         *,
         initial_counts: tuple[int, int] = (0, 0),
     ) -> None:
         self._p = params or ControllerParams()
-        pose = pose or TruePose(0.0, 0.0, 0.0)
+        pose = pose or Pose(0.0, 0.0, 0.0)
         self._x, self._y, self._heading = pose.x_m, pose.y_m, pose.heading_rad
         self._wheel_counts = [float(initial_counts[0]), float(initial_counts[1])]
         self._outputs = Outputs.safe()
@@ -50,8 +50,8 @@ class IdealVehicle:
         self.estop_closed = True
 
     @property
-    def truth(self) -> TruePose:
-        return TruePose(self._x, self._y, self._heading)
+    def truth(self) -> Pose:
+        return Pose(self._x, self._y, wrap_angle(self._heading))
 
     def read(self) -> Readings:
         n = self._p.encoder.counts_per_turn

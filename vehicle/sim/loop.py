@@ -15,17 +15,9 @@ from typing import Protocol
 from vehicle.commands import Command
 from vehicle.controller import Controller, Event, EventKind, State, Status
 from vehicle.io import Outputs, Readings
+from vehicle.pose import Pose
 
-__all__ = ["LoopResult", "SimulatedVehicle", "StepObserver", "TruePose", "run_commands"]
-
-
-@dataclass(frozen=True, slots=True)
-class TruePose:
-    """Where a simulated vehicle really is (for tests and reports, never the controller)."""
-
-    x_m: float
-    y_m: float
-    heading_rad: float
+__all__ = ["LoopResult", "SimulatedVehicle", "StepObserver", "run_commands"]
 
 
 class SimulatedVehicle(Protocol):
@@ -42,7 +34,7 @@ class SimulatedVehicle(Protocol):
         ...
 
     @property
-    def truth(self) -> TruePose: ...
+    def truth(self) -> Pose: ...
 
 
 StepObserver = Callable[[float, Readings, Status, Outputs], None]

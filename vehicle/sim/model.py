@@ -25,7 +25,7 @@ from enum import Enum
 import numpy as np
 
 from vehicle.io import Outputs, Readings
-from vehicle.sim.loop import TruePose
+from vehicle.pose import Pose, wrap_angle
 from vehicle.sim.profile import SlipRegion, VehicleProfile, paper_profile
 from vehicle.sim.total_station import TotalStation
 
@@ -107,7 +107,7 @@ class PhysicalVehicle:
         profile: VehicleProfile | None = None,
         rng: np.random.Generator | None = None,
         *,
-        pose: TruePose | None = None,
+        pose: Pose | None = None,
         slack_engagement: tuple[float, float] | None = None,
         faults: Sequence[InjectedFault] = (),
         total_station: TotalStation | None = None,
@@ -120,7 +120,7 @@ class PhysicalVehicle:
         self.profile = p = profile or paper_profile()
         self._rng = rng if rng is not None else np.random.default_rng(0)
         self._normals = _Draws(self._rng)
-        pose = pose or TruePose(0.0, 0.0, 0.0)
+        pose = pose or Pose(0.0, 0.0, 0.0)
         self._x, self._y, self._heading = pose.x_m, pose.y_m, pose.heading_rad
         self._time_s = 0.0
         self._distance_m = 0.0
@@ -161,9 +161,9 @@ class PhysicalVehicle:
     # --- truth --------------------------------------------------------------
 
     @property
-    def truth(self) -> TruePose:
+    def truth(self) -> Pose:
         """Where the vehicle really is."""
-        return TruePose(self._x, self._y, self._heading)
+        return Pose(self._x, self._y, wrap_angle(self._heading))
 
     @property
     def ground_speeds_mps(self) -> tuple[float, float]:
@@ -283,7 +283,7 @@ class PhysicalVehicle:
         """0 with the legs up, 1 down (for restoring a simulated vehicle)."""
         return self._legs_travel
 
-    def place(self, pose: TruePose, legs_down: bool) -> None:
+    def place(self, pose: Pose, legs_down: bool) -> None:
         """Put the vehicle at rest at ``pose`` (a simulated vehicle restored on resume)."""
         self._x, self._y, self._heading = pose.x_m, pose.y_m, pose.heading_rad
         self._legs_travel = 1.0 if legs_down else 0.0
