@@ -23,6 +23,7 @@ __all__ = [
     "SetPose",
     "Stop",
     "Turn",
+    "describe",
 ]
 
 
@@ -99,3 +100,33 @@ class Reset:
 
 
 Command = Line | Turn | LegsDown | LegsUp | SetPose | Fix | Stop | EStop | Reset
+
+
+def describe(command: Command | None) -> str:
+    """The command as an operator reads it in events and refusals."""
+    match command:
+        case None:
+            return "nothing"
+        case Line(distance_m=d):
+            return f"line {d:+.3f} m"
+        case Turn(angle_rad=a, radius_m=r):
+            side = "left" if a > 0 else "right"
+            radius = "default radius" if r is None else f"radius {r:.2f} m"
+            return f"turn {side} {math.degrees(abs(a)):.1f}° at {radius}"
+        case LegsDown():
+            return "legs down"
+        case LegsUp():
+            return "legs up"
+        case SetPose(pose=pose):
+            return (
+                f"set pose ({pose.x_m:.3f} m, {pose.y_m:.3f} m, "
+                f"{math.degrees(pose.heading_rad):.1f}°)"
+            )
+        case Fix(measurements=ms):
+            return f"fix of {len(ms)} measurement{'s' if len(ms) != 1 else ''}"
+        case Stop():
+            return "stop"
+        case EStop():
+            return "emergency stop"
+        case Reset():
+            return "reset"

@@ -121,9 +121,9 @@ def test_take_up_happens_once_and_a_stop_ends_it():
     controller = Controller(params)
     vehicle = PhysicalVehicle(paper_profile(), np.random.default_rng(3))
     run_commands(controller, vehicle, [Line(0.3)], periods=vehicle.periods())
-    assert controller._slack_known
+    assert controller.slack_known
     controller.submit(Line(0.3))
-    assert controller._takeup == []  # the gaps are known now: no second take-up
+    assert not controller.taking_up_slack  # the gaps are known now: no second take-up
 
     fresh = Controller(params)
     vehicle = PhysicalVehicle(paper_profile(), np.random.default_rng(4))
@@ -133,9 +133,9 @@ def test_take_up_happens_once_and_a_stop_ends_it():
     for _ in range(60):  # through the bias wait into the take-up
         vehicle.write(fresh.step(vehicle.read(), 0.05).outputs)
         vehicle.advance(0.05)
-    assert fresh._takeup
+    assert fresh.taking_up_slack
     fresh.submit(Stop())
     for _ in range(200):
         vehicle.write(fresh.step(vehicle.read(), 0.05).outputs)
         vehicle.advance(0.05)
-    assert fresh.state is State.IDLE and not fresh._slack_known
+    assert fresh.state is State.IDLE and not fresh.slack_known
