@@ -31,11 +31,12 @@ from vehicle.commands import (
 )
 from vehicle.encoder import EncoderFault, EncoderSample, TrackOdometer
 from vehicle.estimator import PoseEstimator
-from vehicle.fusion import Measurement, PoseFilter
-from vehicle.gyro import GyroBiasEstimator, gyro_rate_radps, gyro_saturated
+from vehicle.fixes import FixFusion
+from vehicle.gyro import Gyro, GyroReading
 from vehicle.io import Outputs, Readings
 from vehicle.legs import LegPosition, LegsController, leg_position
-from vehicle.motion import CurveMove, LinearMove, TrackOrders
+from vehicle.motion import CurveMove, TrackOrders
+from vehicle.moving import ActiveMove
 from vehicle.params import ControllerParams
 from vehicle.plausibility import SensorChecks
 from vehicle.pose import Pose, wrap_angle
@@ -76,13 +77,10 @@ class Controller:
         self._odo_left = TrackOdometer(p.geometry.left_diameter_m, p.encoder)
         self._odo_right = TrackOdometer(p.geometry.right_diameter_m, p.encoder)
         self._pose_reset = True  # the estimate was set (not integrated) since the last step
-        self._bias_age_s = 0.0  # since the middle of the bias estimate's window
-        self._bias = GyroBiasEstimator(p.gyro, p.nominal_period_s)
+        self._gyro = Gyro(p.gyro, p.nominal_period_s)
         self._estimator = PoseEstimator(pose)
         fusion = p.improved.fusion
-        self._filter = PoseFilter(fusion, self._estimator.pose) if fusion is not None else None
-        self._measurements: list[Measurement] = []
-        self._fixes: list[Fix] = []  # Fix commands whose measurements await the next step
+        self._fusion = FixFusion(fusion, self._estimator.pose) if fusion is not None else None
         self._time_s = 0.0
         self._takeup = SlackTakeUp(p.improved, p.stopped_speed_mps, p.stopped_hold_s)
         self._checks = SensorChecks(p.checks, p.geometry.track_distance_m)
@@ -94,13 +92,9 @@ class Controller:
         self._state = State.IDLE
         self._faults: list[Fault] = []
         self._command: Command | None = None
-        self._move: LinearMove | CurveMove | None = None
-        self._stopping = False  # the move has ended its drive and waits for rest
-        self._elapsed_s = 0.0
-        self._still_s = 0.0
+        self._move: ActiveMove | None = None
         self._orders = TrackOrders(0.0, 0.0)
         self._pending: list[Event] = []
-        self._awaiting_bias = False  # a turn waits for a fresh bias estimate at rest
         self._legs_position = LegPosition.BETWEEN
         self._estop_closed = True
         self._steps = 0
@@ -140,7 +134,7 @@ class Controller:
             estop_closed=self._estop_closed,
             legs=self._legs_position,
             busy_with=describe(self._command),
-            fuses=self._filter is not None,
+            fuses=self._fusion is not None,
             track_distance_m=self.params.geometry.track_distance_m,
         )
 
@@ -162,9 +156,9 @@ class Controller:
             case SetPose(pose=pose):
                 self._set_pose(pose)
                 self._pending.append(Event(EventKind.DONE, "pose set", command))
-            case Fix(measurements=measurements):
-                self._measurements.extend(measurements)
-                self._fixes.append(command)
+            case Fix():
+                assert self._fusion is not None  # acceptance refuses fixes otherwise
+                self._fusion.take(command)
             case LegsDown() | LegsUp():
                 self._begin(command, State.LEGS_MOVING)
                 down = isinstance(command, LegsDown)
@@ -175,60 +169,32 @@ class Controller:
     def _set_pose(self, pose: Pose) -> None:
         self._estimator.set_pose(pose)
         self._pose_reset = True
-        if self._filter is not None:
-            self._filter.reset(pose, self._time_s)
+        if self._fusion is not None:
+            self._fusion.reset(pose, self._time_s)
 
     def _begin_move(self, command: Line | Turn) -> None:
         self._begin(command, State.MOVING)
-        p = self.params
-        if isinstance(command, Line):
-            direction = 1.0 if command.distance_m >= 0.0 else -1.0
-            self._awaiting_bias = self._takeup.plan(direction) or self._awaiting_bias
-            self._move = LinearMove(
-                command.distance_m,
-                self._estimator.pose,
-                p.linear,
-                p.geometry.track_distance_m,
-                cross_track_per_m=p.improved.cross_track_per_m,
-                reference=command.reference,
-            )
-            return
-        self._awaiting_bias = True  # the paper's bias estimate just before a turn
-        self._takeup.plan(1.0)  # both tracks drive forward in a turn
-        radius = command.radius_m if command.radius_m is not None else p.curve.radius_m
-        self._move = CurveMove(
-            command.angle_rad,
-            radius,
-            self._estimator.heading_unwrapped_rad,
-            p.curve,
-            p.geometry.track_distance_m,
+        self._move = ActiveMove(
+            command,
+            self.params,
+            estimator=self._estimator,
+            gyro=self._gyro,
+            takeup=self._takeup,
+            checks=self._checks,
         )
 
     def _begin(self, command: Command, state: State) -> None:
         self._command = command
         self._state = state
-        self._elapsed_s = 0.0
-        self._still_s = 0.0
-        self._stopping = False
         self._checks.new_command()
         self._pi_left.reset()
         self._pi_right.reset()
 
     def _request_stop(self) -> None:
-        if self._takeup.active and not self._awaiting_bias:
-            # Taking up slack: nothing to ramp down but a creep; stop at once.
-            self._takeup.cancel()
-            self._stopping = True
-            self._orders = TrackOrders(0.0, 0.0)
-            self._elapsed_s = 0.0
-        elif self._awaiting_bias:
-            # The turn (or the take-up) has not started: there is nothing to ramp down.
-            self._takeup.cancel()
-            self._awaiting_bias = False
-            self._stopping = True
-            self._elapsed_s = 0.0
-        elif self._move is not None and not self._stopping:
-            self._move.request_stop(self._elapsed_s)
+        if self._move is not None:
+            orders = self._move.request_stop()
+            if orders is not None:
+                self._orders = orders
 
     def _reset(self) -> None:
         self._faults.clear()
@@ -242,8 +208,6 @@ class Controller:
         self._takeup.cancel()
         self._command = None
         self._move = None
-        self._stopping = False
-        self._awaiting_bias = False
         self._orders = TrackOrders(0.0, 0.0)
         self._pi_left.reset()
         self._pi_right.reset()
@@ -258,15 +222,20 @@ class Controller:
         self._steps += 1
         dt_s = self._read_safety(readings, dt_s, events)
         left, right = self._read_encoders(readings, dt_s, events)
-        raw_rate, rate, bias = self._read_gyro(readings, left, right, dt_s, events)
+        gyro = self._read_gyro(readings, left, right, dt_s, events)
+        rate, bias = gyro.rate_radps, gyro.bias_radps
         for fault in self._checks.gyro_still(left.speed_mps, right.speed_mps, rate, dt_s):
             self._latch_fault(fault, events)
         before = self._estimator.pose_unwrapped
-        odometry = self._dead_reckon(left.delta_m, right.delta_m, raw_rate, rate, bias, dt_s)
+        odometry = self._dead_reckon(left.delta_m, right.delta_m, gyro, dt_s)
         self._time_s += dt_s
-        if self._filter is not None:
+        if self._fusion is not None:
             curve = odometry.mode is not DeadReckoningMode.LINE
-            self._fuse(before, dt_s, readings, events, curve=curve)
+            after = self._estimator.pose_unwrapped
+            fused = self._fusion.step(before, after, dt_s, readings.fixes, events, curve=curve)
+            if fused is not None:
+                self._estimator.set_pose(fused)
+                self._pose_reset = True
         if self._state is State.MOVING:
             self._step_move(left.speed_mps, right.speed_mps, rate, dt_s, events)
         elif self._state is State.LEGS_MOVING:
@@ -284,7 +253,7 @@ class Controller:
             legs=self._legs_position,
             command=self._command,
             faults=tuple(self._faults),
-            position_sigma_m=None if self._filter is None else self._filter.position_sigma_m,
+            position_sigma_m=None if self._fusion is None else self._fusion.position_sigma_m,
             odometry=odometry,
         )
         return StepResult(outputs, status, tuple(events))
@@ -325,34 +294,23 @@ class Controller:
         right: EncoderSample,
         dt_s: float,
         events: list[Event],
-    ) -> tuple[float, float, float]:
-        """The gyro's raw rate, its drift-compensated rate and the bias taken out."""
-        p = self.params
-        if gyro_saturated(readings.gyro_volts, p.gyro):
-            self._latch_fault(Fault.GYRO_SATURATED, events)
-        raw_rate = gyro_rate_radps(readings.gyro_volts, p.gyro)
-        driving = self._move is not None and not self._stopping and not self._awaiting_bias
-        limit = p.stopped_speed_mps
+    ) -> GyroReading:
+        """The gyro's rate, with its bias estimated while the vehicle is at rest."""
+        limit = self.params.stopped_speed_mps
+        driving = self._move is not None and self._move.driving
         at_rest = not driving and abs(left.speed_mps) < limit and abs(right.speed_mps) < limit
-        for fault in self._checks.gyro_noise(raw_rate):
+        gyro = self._gyro.step(readings.gyro_volts, at_rest, dt_s)
+        if gyro.saturated:
+            self._latch_fault(Fault.GYRO_SATURATED, events)
+        for fault in self._checks.gyro_noise(gyro.raw_radps):
             self._latch_fault(fault, events)
-        bias = self._bias.step(raw_rate, at_rest)
-        # The estimate's age: half its window while it is being formed at rest, growing
-        # otherwise; the bias drifts on meanwhile (a calibrated drift rate, or none).
-        if at_rest and self._bias.samples >= p.gyro.bias_min_samples:
-            self._bias_age_s = 0.5 * (self._bias.samples - 1) * p.nominal_period_s
-        else:
-            self._bias_age_s += dt_s
-        bias += p.gyro.drift_radps_per_s * self._bias_age_s
-        return raw_rate, raw_rate - bias, bias
+        return gyro
 
     def _dead_reckon(
         self,
         left_wheel_m: float,
         right_wheel_m: float,
-        raw_rate_radps: float,
-        rate_radps: float,
-        bias_radps: float,
+        gyro: GyroReading,
         dt_s: float,
     ) -> OdometryStep:
         """The estimate integrates whatever the vehicle did, whatever the state, by the
@@ -363,17 +321,20 @@ class Controller:
         moved_right = self._takeup.right.step(right_wheel_m)
         before_x, before_y, before_heading = self._estimator.state
         radius_m = 0.0
-        if self._takeup.active and not self._awaiting_bias:
+        move = self._move
+        waiting = move is not None and move.awaiting_bias
+        if self._takeup.active and not waiting:
             # Taking up slack the vehicle only pivots a little on one track: the gyro
             # sees that; the centre moves by half the bitten travel at most (~1 mm).
             mode = DeadReckoningMode.TAKEUP
-            self._estimator.update_curve(rate_radps, dt_s, 0.0, 0.0)
-        elif isinstance(self._move, CurveMove) and not self._awaiting_bias:
+            self._estimator.update_curve(gyro.rate_radps, dt_s, 0.0, 0.0)
+        elif move is not None and isinstance(move.move, CurveMove) and not waiting:
             mode = DeadReckoningMode.CURVE
-            side = 1 if self._move.angle_rad >= 0.0 else -1
-            radius_m = side * self._move.radius_m  # signed in the log: + left, - right
-            along, cross = p.geometry.turn_displacement_m(self._move.radius_m, side)
-            self._estimator.update_curve(rate_radps, dt_s, along, cross)
+            curve = move.move
+            side = 1 if curve.angle_rad >= 0.0 else -1
+            radius_m = side * curve.radius_m  # signed in the log: + left, - right
+            along, cross = p.geometry.turn_displacement_m(curve.radius_m, side)
+            self._estimator.update_curve(gyro.rate_radps, dt_s, along, cross)
         else:
             mode = DeadReckoningMode.LINE
             self._estimator.update_linear(moved_left, moved_right, p.geometry.track_distance_m)
@@ -382,51 +343,16 @@ class Controller:
             dt_s,
             moved_left,
             moved_right,
-            raw_rate_radps * p.gyro.scale,
-            bias_radps,
+            gyro.raw_radps * p.gyro.scale,
+            gyro.bias_radps,
             mode,
             radius_m,
             reset,
             before_x,
             before_y,
             wrap_angle(before_heading),
-            self._bias_age_s,
+            self._gyro.bias_age_s,
         )
-
-    def _fuse(
-        self, before: Pose, dt_s: float, readings: Readings, events: list[Event], *, curve: bool
-    ) -> None:
-        """The filter follows the dead reckoning and fuses what was measured; the
-        estimator then carries the filter's pose (the paper's recalibration, each step).
-        ``curve``: the step's heading came from the gyro (a turn or a take-up)."""
-        filt = self._filter
-        assert filt is not None
-        filt.predict(before, self._estimator.pose_unwrapped, dt_s, curve=curve)
-        measured = [*readings.fixes, *self._measurements]
-        if not measured:
-            return
-        self._measurements = []
-        used = 0
-        start = filt.pose
-        for result in filt.fuse(measured):
-            if result.accepted:
-                used += 1
-            else:
-                events.append(Event(EventKind.FIX_REJECTED, result.detail))
-        after = filt.pose
-        moved_m = math.hypot(after.x_m - start.x_m, after.y_m - start.y_m)
-        self._estimator.set_pose(after)
-        self._pose_reset = True
-        for fix in self._fixes:
-            events.append(
-                Event(
-                    EventKind.DONE,
-                    f"fix: {used} of {len(measured)} measurements used, estimate moved "
-                    f"{moved_m * 1000:.1f} mm (±{filt.position_sigma_m * 1000:.1f} mm)",
-                    fix,
-                )
-            )
-        self._fixes = []
 
     def _step_move(
         self,
@@ -436,107 +362,23 @@ class Controller:
         dt_s: float,
         events: list[Event],
     ) -> None:
-        p = self.params
-        self._elapsed_s += dt_s
+        move = self._move
+        assert move is not None
         if self._legs_position is not LegPosition.UP:
             self._latch_fault(Fault.LEGS_LEFT_UP, events)
             return
-        move = self._move
-        assert move is not None
-        if self._awaiting_bias:
-            # The paper estimates the drift from the samples just before a turn: wait,
-            # still, until the bias window since the last stop is long enough.
-            if self._bias.samples < max(p.gyro.bias_min_samples, p.improved.turn_bias_samples):
-                return
-            self._awaiting_bias = False
-            self._elapsed_s = 0.0
-            if isinstance(move, CurveMove):
-                self._estimator.begin_curve()
-                move.restart_from(self._estimator.heading_unwrapped_rad)
-        if self._takeup.active:
-            self._step_takeup(move, left_mps, right_mps, rate_radps, dt_s)
-        elif not self._stopping:
-            self._drive(move, left_mps, right_mps, rate_radps, dt_s, events)
-        else:
-            self._step_stopping(left_mps, right_mps, dt_s, events)
-
-    def _step_takeup(
-        self,
-        move: LinearMove | CurveMove,
-        left_mps: float,
-        right_mps: float,
-        rate_radps: float,
-        dt_s: float,
-    ) -> None:
-        """Take the slack up; once both gaps are known, start the move from here."""
-        step = self._takeup.step(left_mps, right_mps, rate_radps, dt_s)
-        self._orders = step.orders
-        if step.bit:
+        step = move.step(left_mps, right_mps, rate_radps, dt_s)
+        if step.orders is not None:
+            self._orders = step.orders
+        if step.reset_regulators:
             self._pi_left.reset()
             self._pi_right.reset()
-        if not step.finished:
-            return
-        self._still_s = self._takeup.still_s
-        self._elapsed_s = 0.0
-        if isinstance(move, CurveMove):
-            self._estimator.begin_curve()
-            move.restart_from(self._estimator.heading_unwrapped_rad)
-        else:
-            move.restart_from(self._estimator.pose)
-
-    def _drive(
-        self,
-        move: LinearMove | CurveMove,
-        left_mps: float,
-        right_mps: float,
-        rate_radps: float,
-        dt_s: float,
-        events: list[Event],
-    ) -> None:
-        """The move's orders for this period (eq. 8, or 12-13), until it ends its drive."""
-        if isinstance(move, LinearMove):
-            orders = move.step(
-                pose=self._estimator.pose,
-                left_mps=left_mps,
-                right_mps=right_mps,
-                elapsed_s=self._elapsed_s,
-                dt_s=dt_s,
-            )
-        else:
-            orders = move.step(
-                heading_unwrapped_rad=self._estimator.heading_unwrapped_rad,
-                gyro_rate_radps=rate_radps,
-                elapsed_s=self._elapsed_s,
-                dt_s=dt_s,
-            )
-            for fault in self._checks.gyro_agrees(
-                self._elapsed_s, left_mps, right_mps, rate_radps, dt_s
-            ):
-                self._latch_fault(fault, events)
-        if orders is None:
-            self._stopping = True
-            self._orders = TrackOrders(0.0, 0.0)
-            self._pi_left.reset()
-            self._pi_right.reset()
-            self._elapsed_s = 0.0
-            return
-        self._orders = orders
-        for fault in self._checks.encoders_stuck(orders, left_mps, right_mps, dt_s):
+        for fault in step.faults:
             self._latch_fault(fault, events)
-
-    def _step_stopping(
-        self, left_mps: float, right_mps: float, dt_s: float, events: list[Event]
-    ) -> None:
-        """The orders are zero; the move is done once the tracks are still."""
-        p = self.params
-        still = abs(left_mps) < p.stopped_speed_mps and abs(right_mps) < p.stopped_speed_mps
-        self._still_s = self._still_s + dt_s if still else 0.0
-        if self._still_s >= p.stopped_hold_s:
+        if step.done:
             events.append(Event(EventKind.DONE, describe(self._command), self._command))
             self._state = State.IDLE
             self._end_command()
-        elif self._elapsed_s > p.stop_timeout_s:
-            self._latch_fault(Fault.STOP_TIMEOUT, events)
 
     def _step_legs(self, dt_s: float, events: list[Event]) -> None:
         result = self._legs.step(self._legs_position, dt_s)
@@ -554,8 +396,8 @@ class Controller:
         raise_ = self._state is State.LEGS_MOVING and legs.target is LegPosition.UP
         driving = (
             self._state is State.MOVING
-            and not self._stopping
-            and not self._awaiting_bias
+            and self._move is not None
+            and self._move.driving
             and self._legs_position is LegPosition.UP
         )
         if not driving:

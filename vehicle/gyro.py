@@ -10,10 +10,11 @@ leaves an error that falls as ``1/√n``.
 from __future__ import annotations
 
 from collections import deque
+from typing import NamedTuple
 
 from vehicle.params import GyroParams
 
-__all__ = ["GyroBiasEstimator", "gyro_rate_radps", "gyro_saturated"]
+__all__ = ["Gyro", "GyroBiasEstimator", "GyroReading", "gyro_rate_radps", "gyro_saturated"]
 
 
 def gyro_rate_radps(volts: float, params: GyroParams) -> float:
@@ -83,3 +84,43 @@ class GyroBiasEstimator:
             self._bias_radps = self._sum / len(self._window)
             self._valid = True
         return self._bias_radps
+
+
+class GyroReading(NamedTuple):
+    """One period's gyro: the raw rate, the rate with the bias taken out, the bias."""
+
+    raw_radps: float  # volts times the data sheet's rate per volt, over the scale
+    rate_radps: float  # drift-compensated: what the estimator integrates in curves
+    bias_radps: float  # the bias at rest, carried forward at the drift rate by its age
+    saturated: bool
+
+
+class Gyro:
+    """The gyro channel as the controller core reads it, one period at a time.
+
+    The bias is estimated at rest (:class:`GyroBiasEstimator`) and carried through a
+    move; its age is half the window while the window is being formed at rest, and
+    grows otherwise, so that a calibrated drift rate (or none) moves it on meanwhile.
+    """
+
+    def __init__(self, params: GyroParams, nominal_period_s: float) -> None:
+        self._p = params
+        self._period_s = nominal_period_s
+        self._bias = GyroBiasEstimator(params, nominal_period_s)
+        self.bias_age_s = 0.0  # since the middle of the bias estimate's window
+
+    @property
+    def samples(self) -> int:
+        """Samples in the bias estimate's current window (taken at rest)."""
+        return self._bias.samples
+
+    def step(self, volts: float, at_rest: bool, dt_s: float) -> GyroReading:
+        p = self._p
+        raw = gyro_rate_radps(volts, p)
+        bias = self._bias.step(raw, at_rest)
+        if at_rest and self._bias.samples >= p.bias_min_samples:
+            self.bias_age_s = 0.5 * (self._bias.samples - 1) * self._period_s
+        else:
+            self.bias_age_s += dt_s
+        bias += p.drift_radps_per_s * self.bias_age_s
+        return GyroReading(raw, raw - bias, bias, gyro_saturated(volts, p))

@@ -1,0 +1,82 @@
+"""The controller's side of fusion: fixes taken as commands, fused at the next step.
+
+The filter (``vehicle.fusion``) follows the dead reckoning every step and fuses what
+was measured, both the fixes the I/O read this period and the ``Fix`` commands
+taken since the last step; the estimator then carries the filter's pose (the
+paper's recalibration, each step). Every ``Fix`` command ends with one ``DONE``
+event saying how many measurements were used and how far the estimate moved.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from vehicle.commands import Fix
+from vehicle.fusion import Measurement, PoseFilter
+from vehicle.params import FusionParams
+from vehicle.pose import Pose
+from vehicle.status import Event, EventKind
+
+__all__ = ["FixFusion"]
+
+
+class FixFusion:
+    """The filter, the measurements waiting for it and the fixes waiting for an answer."""
+
+    def __init__(self, params: FusionParams, pose: Pose) -> None:
+        self._filter = PoseFilter(params, pose)
+        self._measurements: list[Measurement] = []
+        self._fixes: list[Fix] = []
+
+    @property
+    def position_sigma_m(self) -> float:
+        return self._filter.position_sigma_m
+
+    def reset(self, pose: Pose, time_s: float) -> None:
+        """The estimate was set (the operator's start pose): the filter starts there."""
+        self._filter.reset(pose, time_s)
+
+    def take(self, fix: Fix) -> None:
+        self._measurements.extend(fix.measurements)
+        self._fixes.append(fix)
+
+    def step(
+        self,
+        before: Pose,
+        after: Pose,
+        dt_s: float,
+        read: Sequence[Measurement],
+        events: list[Event],
+        *,
+        curve: bool,
+    ) -> Pose | None:
+        """Follow the step's dead reckoning from ``before`` to ``after`` (headings
+        unwrapped; ``curve``: the heading came from the gyro) and fuse what was
+        measured; the fused pose, or None when nothing was measured."""
+        filt = self._filter
+        filt.predict(before, after, dt_s, curve=curve)
+        measured = [*read, *self._measurements]
+        if not measured:
+            return None
+        self._measurements = []
+        used = 0
+        start = filt.pose
+        for result in filt.fuse(measured):
+            if result.accepted:
+                used += 1
+            else:
+                events.append(Event(EventKind.FIX_REJECTED, result.detail))
+        fused = filt.pose
+        moved_m = math.hypot(fused.x_m - start.x_m, fused.y_m - start.y_m)
+        for fix in self._fixes:
+            events.append(
+                Event(
+                    EventKind.DONE,
+                    f"fix: {used} of {len(measured)} measurements used, estimate moved "
+                    f"{moved_m * 1000:.1f} mm (±{filt.position_sigma_m * 1000:.1f} mm)",
+                    fix,
+                )
+            )
+        self._fixes = []
+        return fused
