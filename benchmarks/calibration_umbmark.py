@@ -32,7 +32,7 @@ from pathlib import Path
 
 from mission.calibrate import fit_calibration
 from mission.odometry_log import LapLogs, load_runs
-from mission.run_command import controller_params
+from mission.vehicles import controller_params
 from vehicle.calibration import VehicleCalibration, apply_calibration
 from vehicle.params import ControllerParams
 from vehicle.sim.experiments import paper_table, seeded_unit, umbmark

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import Enum
 from typing import Any, Literal
 
 from mission.links import LinkStatus, Outcome, VehicleLink
@@ -31,22 +32,21 @@ from vehicle import LegsUp, Line, SetPose, Turn
 from vehicle.commands import Command, Fix
 from vehicle.pose import Pose, wrap_angle
 
-__all__ = ["Executor", "ExitCode", "MissionReport", "StationResult"]
+__all__ = ["Executor", "MissionReport", "StationResult", "StopCause"]
 
 MIN_MOVE_M = 0.0005  # a remaining line shorter than this is not worth a command
 MIN_TURN_RAD = math.radians(0.2)
 WorkResult = Literal["done", "failed", "skipped"]
 
 
-class ExitCode:
-    """The command's exit codes."""
+class StopCause(Enum):
+    """Why a mission stopped before its end: what the operator must see to."""
 
-    COMPLETED = 0
-    FAILED = 1  # an invalid plan, a robot failure without --skip-failed
-    USAGE = 2
-    STOPPED = 3  # e-stop or vehicle fault: reset, then --resume
-    LINK_LOST = 4
-    INTERRUPTED = 130  # Ctrl-C: a controlled stop
+    VEHICLE = "vehicle"  # an e-stop or a fault of the vehicle: reset it, then resume
+    ROBOT = "robot"  # the robot failed at a station or could not sight a landmark
+    LINK = "link"  # the vehicle stopped answering
+    OPERATOR = "operator"  # Ctrl-C: a controlled stop
+    REFUSED = "refused"  # the vehicle refused a command of the plan
 
 
 @dataclass
@@ -137,7 +137,7 @@ class MissionReport:
     stations: list[StationResult]
     duration_s: float
     run_dir: str
-    exit_code: int = ExitCode.COMPLETED
+    cause: StopCause | None = None  # None: completed
     reason: str = ""
     next_step: int = 0
 
@@ -259,7 +259,7 @@ class Executor:
                 results.setdefault(step.station.id, StationResult(step.station.id))
             index += 1
             self._checkpoint(index, results, started_s)
-        report = self._report(results, started_s, True, ExitCode.COMPLETED, "", index)
+        report = self._report(results, started_s, True, None, "", index)
         self._log("mission_end", completed=True)
         return report
 
@@ -268,7 +268,7 @@ class Executor:
     ) -> MissionReport:
         """Ctrl-C: checkpoint at step ``index`` (resume carries it out) and report."""
         self._checkpoint(index, results, started_s)
-        return self._report(results, started_s, False, ExitCode.INTERRUPTED, why, index)
+        return self._report(results, started_s, False, StopCause.OPERATOR, why, index)
 
     # --- steps ---------------------------------------------------------------
 
@@ -359,7 +359,9 @@ class Executor:
                 if self.skip_failed:
                     result.work = "failed"
                     return Outcome("done", why, self.link.status())
-                return Outcome("fault", f"station {station.id}: {why}", self.link.status())
+                return Outcome(
+                    "fault", f"station {station.id}: {why}", self.link.status(), robot=True
+                )
             if self.should_stop():
                 return Outcome("stopped", "stopped by the operator during work", self.link.status())
             status = self.link.wait(min(1.0, max(0.05, station.duration_s / 20)))
@@ -380,7 +382,9 @@ class Executor:
         try:
             measurements = self.robot.sight([lm for lm in landmarks if lm is not None], status)
         except SightingFailed as exc:
-            return Outcome("fault", f"{what}: the robot could not measure: {exc}", status)
+            return Outcome(
+                "fault", f"{what}: the robot could not measure: {exc}", status, robot=True
+            )
         outcome = self.link.execute(Fix(tuple(measurements)))
         after = self.link.status()
         if outcome.kind == "refused":
@@ -422,24 +426,26 @@ class Executor:
         step = self.steps[index] if index < len(self.steps) else None
         what = step.describe() if step is not None else "the end"
         if outcome.kind == "link_lost":
-            code, advice = ExitCode.LINK_LOST, "restore the link, then resume"
-        elif outcome.kind in ("estop", "fault") and "robot" not in outcome.detail:
-            code, advice = ExitCode.STOPPED, "reset the vehicle, then resume"
+            cause, advice = StopCause.LINK, "restore the link, then resume"
+        elif outcome.robot:
+            cause, advice = StopCause.ROBOT, "resolve it, then resume (or use --skip-failed)"
+        elif outcome.kind in ("estop", "fault"):
+            cause, advice = StopCause.VEHICLE, "reset the vehicle, then resume"
         else:
-            code, advice = ExitCode.FAILED, "resolve it, then resume (or use --skip-failed)"
+            cause, advice = StopCause.REFUSED, "resolve it, then resume"
         reason = (
             f"{outcome.kind} at step {index} ({what}): {outcome.detail}; {advice} with "
             f"--resume {self.run.path}"
         )
         self._log("mission_stopped", step=index, outcome=outcome.kind, reason=reason)
-        return self._report(results, started_s, False, code, reason, index)
+        return self._report(results, started_s, False, cause, reason, index)
 
     def _report(
         self,
         results: dict[str, StationResult],
         started_s: float,
         completed: bool,
-        code: int,
+        cause: StopCause | None,
         reason: str,
         next_step: int,
     ) -> MissionReport:
@@ -450,7 +456,7 @@ class Executor:
             ordered,
             self.link.status().time_s - started_s,
             str(self.run.path),
-            code,
+            cause,
             reason,
             next_step,
         )

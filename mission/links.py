@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal, Protocol
+from typing import Literal, NamedTuple, Protocol
 
 import numpy as np
 
@@ -27,11 +27,37 @@ __all__ = [
     "LinkStatus",
     "Outcome",
     "OutcomeKind",
+    "StepSample",
     "VehicleLink",
     "status_from_controller",
 ]
 
 OutcomeKind = Literal["done", "refused", "estop", "fault", "stopped", "link_lost"]
+
+
+class StepSample(NamedTuple):
+    """What one control step shows, as the recorder logs it (SI units; NaN where the
+    link does not carry a value: over TCP, the orders, volts and gyro; off the
+    simulator, the truth). A named tuple: one is made every control step."""
+
+    time_s: float
+    x_m: float
+    y_m: float
+    heading_rad: float
+    true_x_m: float
+    true_y_m: float
+    true_heading_rad: float
+    left_order_mps: float
+    right_order_mps: float
+    left_speed_mps: float
+    right_speed_mps: float
+    left_volts: float
+    right_volts: float
+    gyro_rate_radps: float
+    gyro_bias_radps: float
+
+
+SampleObserver = Callable[[StepSample], None]
 
 
 class LinkLost(Exception):
@@ -96,6 +122,7 @@ class Outcome:
     kind: OutcomeKind
     detail: str
     status: LinkStatus | None = None
+    robot: bool = False  # the robot, not the vehicle, ended it
 
 
 Progress = Callable[[LinkStatus], None]
@@ -134,6 +161,10 @@ class VehicleLink(Protocol):
         """Reset a latched stop; the reason when refused."""
         ...
 
+    def observe(self, observer: SampleObserver) -> None:
+        """Call ``observer`` with every step's sample the link sees (the recorder)."""
+        ...
+
     def close(self) -> None: ...
 
 
@@ -145,6 +176,7 @@ class InProcessLink:
     vehicle: PhysicalVehicle
     runtime: Runtime = field(init=False)
     observers: list[Callable[[float, Status], None]] = field(default_factory=list)
+    sample_observers: list[SampleObserver] = field(default_factory=list)
     max_command_s: float = 3600.0
     realtime: bool = False  # pace the simulated clock to the wall clock
 
@@ -192,7 +224,37 @@ class InProcessLink:
         assert status is not None
         for observer in self.observers:
             observer(self.time_s, status)
+        if self.sample_observers:
+            sample = self._sample(status)
+            for sample_observer in self.sample_observers:
+                sample_observer(sample)
         return status
+
+    def _sample(self, status: Status) -> StepSample:
+        # The hot path of a recorded run: one named tuple per step.
+        truth = self.vehicle.truth
+        out = self.runtime.outputs
+        pose = status.pose
+        return StepSample(
+            self.time_s,
+            pose.x_m,
+            pose.y_m,
+            pose.heading_rad,
+            truth.x_m,
+            truth.y_m,
+            truth.heading_rad,
+            status.left_order_mps,
+            status.right_order_mps,
+            status.left_speed_mps,
+            status.right_speed_mps,
+            out.left_volts,
+            out.right_volts,
+            status.gyro_rate_radps,
+            status.gyro_bias_radps,
+        )
+
+    def observe(self, observer: SampleObserver) -> None:
+        self.sample_observers.append(observer)
 
     def _drain(self) -> list[Event]:
         events: list[Event] = []

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import math
 import uuid
-from dataclasses import dataclass
 from datetime import timedelta
 from pathlib import Path
 from typing import Any
@@ -31,11 +30,12 @@ import rerun as rr
 import rerun.blueprint as rrb
 import shapely
 
+from mission.links import StepSample, VehicleLink
 from mission.plan.check import CheckResult
 from mission.plan.geometry import footprints
 from mission.plan.model import Plan
 
-__all__ = ["ENTITY_PATHS", "Recorder", "StepSample", "blueprint"]
+__all__ = ["ENTITY_PATHS", "Recorder", "blueprint", "open_recorder"]
 
 APPLICATION_ID = "trackpilot"
 FLUSH_EVERY = 4096  # steps buffered before a send_columns
@@ -91,27 +91,6 @@ _EST = (30, 95, 230)
 _TRUE = (230, 110, 20)
 _OK = (40, 150, 60)
 _BAD = (215, 40, 30)
-
-
-@dataclass(frozen=True, slots=True)
-class StepSample:
-    """What one control step shows."""
-
-    time_s: float
-    x_m: float
-    y_m: float
-    heading_rad: float
-    true_x_m: float | None
-    true_y_m: float | None
-    true_heading_rad: float | None
-    left_order_mps: float
-    right_order_mps: float
-    left_speed_mps: float
-    right_speed_mps: float
-    left_volts: float
-    right_volts: float
-    gyro_rate_radps: float
-    gyro_bias_radps: float
 
 
 def blueprint() -> rrb.Blueprint:
@@ -202,7 +181,7 @@ class Recorder:
         elif memory:
             self.rec.send_blueprint(blueprint())
         self._live: list[Any] = []  # live sinks besides the file
-        self._rows: list[tuple[float, ...]] = []
+        self._rows: list[StepSample] = []
         self._steps = 0
         self._last_time = -1.0
         self.log_site(checked)
@@ -319,34 +298,12 @@ class Recorder:
 
     # --- per step ------------------------------------------------------------------
 
-    def log_step(self, s: StepSample) -> None:
-        """One control step: buffered, sent as columns."""
-        self.log_row(
-            (
-                s.time_s,
-                s.x_m,
-                s.y_m,
-                s.heading_rad,
-                math.nan if s.true_x_m is None else s.true_x_m,
-                math.nan if s.true_y_m is None else s.true_y_m,
-                math.nan if s.true_heading_rad is None else s.true_heading_rad,
-                s.left_order_mps,
-                s.right_order_mps,
-                s.left_speed_mps,
-                s.right_speed_mps,
-                s.left_volts,
-                s.right_volts,
-                s.gyro_rate_radps,
-                s.gyro_bias_radps,
-            )
-        )
-
-    def log_row(self, row: tuple[float, ...]) -> None:
-        """The hot path: one step as a tuple in :class:`StepSample`'s field order (SI)."""
-        if row[0] <= self._last_time:
+    def log_sample(self, sample: StepSample) -> None:
+        """The hot path: one step, buffered and sent as columns."""
+        if sample.time_s <= self._last_time:
             return  # a status seen twice (the link repeats its last one)
-        self._last_time = row[0]
-        self._rows.append(row)
+        self._last_time = sample.time_s
+        self._rows.append(sample)
         if len(self._rows) >= FLUSH_EVERY:
             self.flush_steps()
 
@@ -400,6 +357,10 @@ class Recorder:
             send(path, timed, rr.Scalars.columns(scalars=values[key]))
 
     # --- events and stations -----------------------------------------------------------
+
+    def log_record(self, record: dict[str, Any]) -> None:
+        """One of the run log's records as an event, with its level."""
+        self.log_event(float(record["t"]), _event_text(record), _event_level(record))
 
     def log_event(self, time_s: float, text: str, level: str = "INFO") -> None:
         """A line in the event log at ``time_s``."""
@@ -458,3 +419,37 @@ class Recorder:
             return self._memory.drain_as_bytes()
         self.rec.disconnect()  # finishes the file sink (its footer)
         return None
+
+
+def _event_text(record: dict[str, Any]) -> str:
+    details = ", ".join(f"{k}={v}" for k, v in record.items() if k not in ("t", "event"))
+    return f"{record['event']}: {details}" if details else str(record["event"])
+
+
+def _event_level(record: dict[str, Any]) -> str:
+    event = str(record["event"])
+    if event in ("mission_stopped", "work_failed"):
+        return "ERROR"
+    if record.get("outcome") not in (None, "done"):
+        return "WARN"
+    return "INFO"
+
+
+def open_recorder(
+    path: Path,
+    *,
+    run_key: str,
+    plan: Plan,
+    checked: CheckResult,
+    link: VehicleLink,
+    view: bool = False,
+    serve: bool = False,
+) -> tuple[Recorder, str | None]:
+    """The run's recording, fed every step's sample by the link; with ``view`` streamed
+    to a spawned viewer too, with ``serve`` served on loopback (its address returned)."""
+    recorder = Recorder(path, run_key=run_key, plan=plan, checked=checked)
+    if view:
+        recorder.view_live()
+    address = recorder.serve_live() if serve else None
+    link.observe(recorder.log_sample)
+    return recorder, address

@@ -12,12 +12,20 @@ import json
 import os
 import re
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-__all__ = ["RunDir", "plan_hash", "read_log"]
+__all__ = [
+    "RunDir",
+    "RunDirError",
+    "RunMeta",
+    "plan_hash",
+    "read_log",
+    "resume_run",
+    "start_run",
+]
 
 
 def plan_hash(path: Path) -> str:
@@ -81,6 +89,9 @@ class RunDir:
             f.flush()
             os.fsync(f.fileno())
 
+    def write_meta(self, meta: RunMeta) -> None:
+        (self.path / "run.json").write_text(json.dumps(meta.to_json(), indent=1), encoding="utf-8")
+
     def write_checkpoint(self, data: dict[str, Any]) -> None:
         self._atomic(self.checkpoint_path, data)
 
@@ -101,3 +112,88 @@ class RunDir:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
+
+
+class RunDirError(Exception):
+    """A run directory that cannot be started or resumed; the message says what to do."""
+
+
+@dataclass
+class RunMeta:
+    """What a run was started with (``run.json``): a resume runs the same way."""
+
+    plan_file: str
+    plan_hash: str
+    seed: int
+    vehicle: str
+    controller: str = "paper"
+    total_station: bool = False
+    calibration: dict[str, float] | None = None
+    resumes: int = 0
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @staticmethod
+    def from_json(data: dict[str, Any], *, seed: int) -> RunMeta:
+        """Read ``run.json``; what an older file lacks takes the defaults."""
+        return RunMeta(
+            plan_file=str(data.get("plan_file", "")),
+            plan_hash=str(data.get("plan_hash", "")),
+            seed=int(data.get("seed", seed)),
+            vehicle=str(data.get("vehicle", "sim")),
+            controller=str(data.get("controller", "paper")),
+            total_station=bool(data.get("total_station", False)),
+            calibration=data.get("calibration"),
+            resumes=int(data.get("resumes", 0)),
+        )
+
+    @property
+    def run_key(self) -> str:
+        """The recording's identity: plan, seed and resume."""
+        return f"{self.plan_hash}:{self.seed}:{self.resumes}"
+
+    def numbered(self, stem: str, suffix: str) -> str:
+        """``stem.suffix`` for the first leg of the run, ``stem-N.suffix`` after resume N."""
+        return f"{stem}{suffix}" if self.resumes == 0 else f"{stem}-{self.resumes}{suffix}"
+
+
+def start_run(out: Path | None, plan_name: str, meta: RunMeta) -> RunDir:
+    """A new run directory (``out``, or ``runs/<timestamp>-<plan>/``) with its ``run.json``."""
+    if out is not None and out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise RunDirError(f"{out} exists and is not empty: choose another --out, or --resume it")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        run_dir = RunDir(out)
+    else:
+        run_dir = RunDir.create(Path("runs"), plan_name)
+    run_dir.write_meta(meta)
+    return run_dir
+
+
+def resume_run(
+    path: Path, plan_hash: str, steps: int, *, seed: int
+) -> tuple[RunDir, RunMeta, dict[str, Any]]:
+    """The run in ``path``, its metadata (one more resume) and its checkpoint, when the
+    plan is unchanged and the run not yet complete."""
+    run_dir = RunDir(path)
+    meta_path = path / "run.json"
+    if not meta_path.exists():
+        raise RunDirError(f"{path} is not a trackpilot run directory (no run.json)")
+    try:
+        meta = RunMeta.from_json(json.loads(meta_path.read_text(encoding="utf-8")), seed=seed)
+        checkpoint = run_dir.read_checkpoint()
+    except (OSError, ValueError, TypeError) as exc:
+        raise RunDirError(f"{path}: its run.json or checkpoint cannot be read: {exc}") from None
+    if checkpoint is None:
+        raise RunDirError(f"{path} has no checkpoint to resume from")
+    if checkpoint.get("plan_hash") != plan_hash:
+        raise RunDirError(
+            f"the plan has changed since the run in {path} started (its hash differs): "
+            "a changed plan cannot be resumed; start a new run"
+        )
+    if int(checkpoint.get("next_step", 0)) >= steps:
+        raise RunDirError(f"the run in {path} has already completed")
+    meta.resumes += 1
+    run_dir.write_meta(meta)
+    return run_dir, meta, checkpoint

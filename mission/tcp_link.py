@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from mission.links import LinkStatus, Outcome, Progress
+from mission.links import LinkStatus, Outcome, Progress, SampleObserver, StepSample
 from vehicle.commands import Command, EStop, Stop
 from vehicle.pose import Pose
 from vehicle.protocol import MAX_LINE_BYTES, encode_command, encode_line
@@ -44,8 +44,8 @@ class TcpLink:
     ) -> None:
         self.simulated = simulated
         self.holds_line = holds_line  # the served controller holds a line's reference
-        # Called (in the reader thread) with every status message: the recorder.
-        self.on_status: Callable[[dict[str, Any]], None] | None = None
+        # Called (in the reader thread) with every status message's sample: the recorder.
+        self._observers: list[SampleObserver] = []
         self._sock = sock
         self._events: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
         self._replies: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
@@ -123,8 +123,10 @@ class TcpLink:
                 kind = message.get("type")
                 if kind == "status":
                     self._status = message
-                    if self.on_status is not None:
-                        self.on_status(message)
+                    if self._observers and "x_m" in message:
+                        sample = self._sample(self.status())
+                        for observer in self._observers:
+                            observer(sample)
                 elif kind == "event":
                     self._events.put(message)
                 elif kind in ("accepted", "refused", "error"):
@@ -242,6 +244,33 @@ class TcpLink:
         # The navigator takes the command at its next tick: one period, then the status.
         time.sleep(0.06)
         self.refresh()
+
+    def observe(self, observer: SampleObserver) -> None:
+        self._observers.append(observer)
+
+    @staticmethod
+    def _sample(status: LinkStatus) -> StepSample:
+        # Over the network: one sample per status message (every 0.25 s), with what
+        # the message carries; orders, volts and the gyro are not in it.
+        nan = math.nan
+        truth = status.truth
+        return StepSample(
+            status.time_s,
+            status.x_m,
+            status.y_m,
+            status.heading_rad,
+            nan if truth is None else truth.x_m,
+            nan if truth is None else truth.y_m,
+            nan if truth is None else truth.heading_rad,
+            nan,
+            nan,
+            status.left_speed_mps,
+            status.right_speed_mps,
+            nan,
+            nan,
+            nan,
+            nan,
+        )
 
     def place_simulated(self, pose: Pose) -> str | None:
         """Put a simulated vehicle at a site pose; the reason when refused."""

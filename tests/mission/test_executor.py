@@ -16,11 +16,11 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from mission.cli import app
-from mission.executor import Executor, ExitCode
+from mission.executor import Executor, StopCause
 from mission.plan import check_plan, compile_plan, load_plan
 from mission.robot import SimulatedRobot
-from mission.run_command import open_simulated
 from mission.runfiles import RunDir, plan_hash, read_log
+from mission.vehicles import open_simulated
 
 ROOT = Path(__file__).parents[2]
 SMALL = ROOT / "tests" / "plans" / "small-room.yaml"
@@ -113,7 +113,7 @@ def test_robot_failure_stops_the_mission(tmp_path):
     run = RunDir(tmp_path)
     ex, _ = executor(SMALL, run, fail={"B"})
     report = ex.run_mission()
-    assert not report.completed and report.exit_code == ExitCode.FAILED
+    assert not report.completed and report.cause is StopCause.ROBOT
     assert "station B: robot reported a failure" in report.reason
     assert [s.id for s in report.stations] == ["A", "B"]
     assert robot_done(run) == ["A"]
@@ -145,7 +145,7 @@ def test_estop_at_a_random_moment_then_reset_and_resume(tmp_path_factory, at_tic
     if first.completed:  # the button was pressed after the end
         assert ticks["n"] < at_tick
         return
-    assert first.exit_code == ExitCode.STOPPED and "estop" in first.reason
+    assert first.cause is StopCause.VEHICLE and "estop" in first.reason
     assert link.status().state == "estopped"
     # Nothing moves while latched; the operator closes the circuit and resets.
     assert link.reset() is not None  # refused: the circuit is still open
@@ -213,7 +213,7 @@ def test_controlled_stop_and_resume(tmp_path):
     ex, link = executor(SMALL, run, stop=lambda: flag["stop"])
     link.observers.append(lambda t, s: flag.__setitem__("stop", flag["stop"] or t > 20.0))
     report = ex.run_mission()
-    assert report.exit_code == ExitCode.INTERRUPTED
+    assert report.cause is StopCause.OPERATOR
     link.observers.clear()
     resumed, _ = executor(SMALL, run, link=link)
     final = resumed.run_mission(run.read_checkpoint())

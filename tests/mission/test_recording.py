@@ -13,7 +13,7 @@ from rerun.chunk import RrdReader
 from typer.testing import CliRunner
 
 from mission.cli import app
-from mission.replay_command import fingerprint, summarise
+from mission.replay import fingerprint, summarise
 
 ROOT = Path(__file__).parents[2]
 SMALL = ROOT / "tests" / "plans" / "small-room.yaml"

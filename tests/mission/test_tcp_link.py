@@ -243,7 +243,7 @@ def test_a_mission_over_the_link_is_recorded(served, tmp_path):
     from typer.testing import CliRunner
 
     from mission.cli import app
-    from mission.replay_command import summarise
+    from mission.replay import summarise
 
     server, _, _ = served
     plan = Path(__file__).parents[1] / "plans" / "small-room.yaml"

@@ -6,16 +6,14 @@ import sys
 
 import typer
 
-from mission import (
-    calibrate_command,
-    plan_commands,
-    planner_commands,
-    predict_command,
-    replay_command,
-    run_command,
-    sim_commands,
-    vehicle_commands,
-)
+from mission.cli import calibrate as calibrate_command
+from mission.cli import plan as plan_commands
+from mission.cli import planner as planner_commands
+from mission.cli import predict as predict_command
+from mission.cli import replay as replay_command
+from mission.cli import run as run_command
+from mission.cli import sim as sim_commands
+from mission.cli import vehicle as vehicle_commands
 
 app = typer.Typer(
     name="trackpilot",

@@ -134,7 +134,8 @@ def paper(
     ] = None,
 ) -> None:
     """Reproduce the paper's experiments (line, curve, Fig. 3) with and without slack take-up."""
-    from mission.run_command import controller_params, load_calibration
+    from mission.cli.common import read_calibration as load_calibration
+    from mission.vehicles import controller_params
 
     _check_positive(runs, "--runs")
     cal = load_calibration(calibration)
@@ -242,8 +243,9 @@ def umbmark_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Borenstein & Feng's UMBmark: five 4 m squares each way; systematic errors and corrections."""
+    from mission.cli.common import read_calibration as load_calibration
     from mission.odometry_log import LapLogs
-    from mission.run_command import CONTROLLERS, controller_params, load_calibration
+    from mission.vehicles import CONTROLLERS, controller_params
 
     if not (math.isfinite(side) and side > 0):
         _err.print(f"error: --side must be a positive number of metres, got {side}")

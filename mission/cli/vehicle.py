@@ -78,7 +78,8 @@ def serve(
     secret_file: SecretOpt = None,
 ) -> None:
     """Run the controller core in real time and serve it over TCP (docs/protocol.md)."""
-    from mission.run_command import CONTROLLERS, controller_params, load_calibration
+    from mission.cli.common import read_calibration as load_calibration
+    from mission.vehicles import CONTROLLERS, controller_params
 
     if controller_name not in CONTROLLERS:
         _err.print(f"error: --controller must be 'paper' or 'improved', not {controller_name!r}")

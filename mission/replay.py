@@ -1,8 +1,8 @@
-"""``trackpilot replay RUN_DIR|FILE.rrd``: open, serve, screenshot or summarise a recording."""
+"""Recordings read back: which files a run left, a torn file's whole frames, summaries,
+content fingerprints, and headless screenshots through rerun's own viewer."""
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import shutil
@@ -11,13 +11,19 @@ import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 
-import typer
-from rich.console import Console
-
-_err = Console(stderr=True, soft_wrap=True)
-_out = Console(soft_wrap=True)
+__all__ = [
+    "RecordingSummary",
+    "ReplayError",
+    "TornRecording",
+    "fingerprint",
+    "readable",
+    "recordings_in",
+    "screenshot",
+    "summarise",
+    "viewer",
+]
 
 
 @dataclass
@@ -42,26 +48,29 @@ class RecordingSummary:
         }
 
 
-def _fail(message: str, code: int = 2) -> typer.Exit:
-    _err.print(f"error: {message}", markup=False, highlight=False)
-    return typer.Exit(code)
+class TornRecording(UserWarning):
+    """A recording whose last frame was torn by a crash: what is whole is read."""
+
+
+class ReplayError(Exception):
+    """A recording that cannot be read or shown; the message says why and what to do."""
 
 
 def recordings_in(target: Path) -> list[Path]:
     """The recording files of a run directory (in order), or the file itself."""
     if not target.exists():
-        raise _fail(f"{target}: no such file or directory")
+        raise ReplayError(f"{target}: no such file or directory")
     if target.is_dir():
         files = sorted(
             target.glob("recording*.rrd"), key=lambda p: (p.name != "recording.rrd", p.name)
         )
         if not files:
-            raise _fail(
+            raise ReplayError(
                 f"{target} holds no recording (recording.rrd): was the run made with --no-record?"
             )
         return files
     if target.suffix != ".rrd":
-        raise _fail(f"{target} is not a rerun recording (.rrd)")
+        raise ReplayError(f"{target} is not a rerun recording (.rrd)")
     return [target]
 
 
@@ -84,7 +93,7 @@ def readable(path: Path, scratch: Path) -> Path:
         problem = exc
     copy = scratch / path.name
     done = subprocess.run(
-        [_viewer(), "rrd", "filter", "--continue-on-error", str(path), "-o", str(copy)],
+        [viewer(), "rrd", "filter", "--continue-on-error", str(path), "-o", str(copy)],
         capture_output=True,
         env={**os.environ, "RERUN_ANALYTICS": "0"},
     )
@@ -93,12 +102,12 @@ def readable(path: Path, scratch: Path) -> Path:
             raise RuntimeError(done.stderr.decode(errors="replace")[-200:])
         RrdReader(copy).stream().to_chunks()
     except Exception:
-        raise _fail(f"{path} cannot be read as a recording: {problem}") from None
-    _err.print(
-        f"note: {path} ends in a half-written frame (the run did not end "
-        "cleanly); reading what is complete",
-        markup=False,
-        highlight=False,
+        raise ReplayError(f"{path} cannot be read as a recording: {problem}") from None
+    warnings.warn(
+        f"{path} ends in a half-written frame (the run did not end cleanly); "
+        "reading what is complete",
+        TornRecording,
+        stacklevel=2,
     )
     return copy
 
@@ -191,14 +200,14 @@ def fingerprint(path: Path) -> str:
     return digest.hexdigest()
 
 
-def _viewer() -> str:
+def viewer() -> str:
     """The rerun viewer binary that came with rerun-sdk."""
     candidate = Path(sys.executable).with_name("rerun")
     if candidate.exists():
         return str(candidate)
     found = shutil.which("rerun")
     if found is None:
-        raise _fail("the rerun viewer is not installed (it comes with rerun-sdk)")
+        raise ReplayError("the rerun viewer is not installed (it comes with rerun-sdk)")
     return found
 
 
@@ -214,75 +223,18 @@ def screenshot(files: list[Path], png: Path, at_s: float | None, timeout_s: floa
     (The viewer's own ``--screenshot-to`` takes its picture before a large recording
     has loaded.)
     """
-    import socket
     import time
-
-    from rerun.experimental import ViewerClient
 
     with tempfile.TemporaryDirectory(prefix="trackpilot-shot-") as scratch:
         sources = [readable(f, Path(scratch)) for f in files]
         expected = max(summarise(f).steps for f in sources) - 1
-        with socket.socket() as probe:
-            probe.bind(("127.0.0.1", 0))
-            port = probe.getsockname()[1]
-        env = dict(os.environ, RERUN_ANALYTICS="0")
-        proc = subprocess.Popen(
-            [
-                _viewer(),
-                "--headless",
-                "--port",
-                str(port),
-                "--bind",
-                "127.0.0.1",
-                "--hide-welcome-screen",
-            ],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-            env=env,
-            start_new_session=True,  # a process group of its own: see _stop_group
-        )
         started = time.monotonic()
         deadline = started + timeout_s
+        port, proc = _start_headless_viewer()
         try:
-            client = None
-            while client is None:
-                if proc.poll() is not None:
-                    err = proc.stderr.read() if proc.stderr is not None else b""
-                    detail = err.decode(errors="replace").strip().splitlines()[-2:]
-                    text = " ".join(detail).lower()
-                    hint = (
-                        (
-                            " (headless rendering needs a Vulkan driver: apt-get install "
-                            "mesa-vulkan-drivers)"
-                        )
-                        if "vulkan" in text or "adapter" in text
-                        else ""
-                    )
-                    raise _fail(f"the headless viewer did not start{hint}: {' | '.join(detail)}")
-                try:
-                    client = ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")
-                    client.get_state()
-                except Exception:
-                    client = None
-                    if time.monotonic() > deadline:
-                        raise _fail("the headless viewer did not answer") from None
-                    time.sleep(0.2)
+            client = _connect_viewer(proc, port, deadline)
             client.open([str(f) for f in sources])
-            end_s = 0.0
-            while True:
-                # A timeline's end is None while the viewer has nothing on it yet.
-                ends = {
-                    t.name: t.end
-                    for r in client.get_state().recordings
-                    for t in r.timelines
-                    if t.end is not None
-                }
-                if ends.get("step", -1) >= expected:
-                    end_s = float(ends.get("vehicle_time", 0)) / 1e9
-                    break
-                if time.monotonic() > deadline:
-                    raise _fail(f"the viewer had not loaded the recording after {timeout_s:.0f} s")
-                time.sleep(0.2)
+            end_s = _wait_loaded(client, expected, deadline, timeout_s)
             client.set_time(
                 "vehicle_time",
                 duration=end_s if at_s is None else min(at_s, end_s),
@@ -296,9 +248,73 @@ def screenshot(files: list[Path], png: Path, at_s: float | None, timeout_s: floa
             while not png.exists() and time.monotonic() < wait_until:
                 time.sleep(0.1)
             if not png.exists():
-                raise _fail("the viewer did not write the screenshot")
+                raise ReplayError("the viewer did not write the screenshot")
         finally:
             _stop_group(proc)
+
+
+def _start_headless_viewer() -> tuple[int, subprocess.Popen[bytes]]:
+    """rerun's headless viewer on a free loopback port, in a process group of its own."""
+    import socket
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = int(probe.getsockname()[1])
+    args = ["--headless", "--port", str(port), "--bind", "127.0.0.1", "--hide-welcome-screen"]
+    proc = subprocess.Popen(
+        [viewer(), *args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        env=dict(os.environ, RERUN_ANALYTICS="0"),
+        start_new_session=True,  # see _stop_group
+    )
+    return port, proc
+
+
+def _connect_viewer(proc: subprocess.Popen[bytes], port: int, deadline: float) -> Any:
+    """The viewer's client once it answers; why it did not start when it died."""
+    import time
+
+    from rerun.experimental import ViewerClient
+
+    while True:
+        if proc.poll() is not None:
+            err = proc.stderr.read() if proc.stderr is not None else b""
+            detail = err.decode(errors="replace").strip().splitlines()[-2:]
+            text = " ".join(detail).lower()
+            hint = (
+                " (headless rendering needs a Vulkan driver: apt-get install mesa-vulkan-drivers)"
+                if "vulkan" in text or "adapter" in text
+                else ""
+            )
+            raise ReplayError(f"the headless viewer did not start{hint}: {' | '.join(detail)}")
+        try:
+            client = ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")
+            client.get_state()
+            return client
+        except Exception:
+            if time.monotonic() > deadline:
+                raise ReplayError("the headless viewer did not answer") from None
+            time.sleep(0.2)
+
+
+def _wait_loaded(client: Any, expected_step: int, deadline: float, timeout_s: float) -> float:
+    """Wait until the viewer holds step ``expected_step``; the recording's end, seconds."""
+    import time
+
+    while True:
+        # A timeline's end is None while the viewer has nothing on it yet.
+        ends = {
+            t.name: t.end
+            for r in client.get_state().recordings
+            for t in r.timelines
+            if t.end is not None
+        }
+        if ends.get("step", -1) >= expected_step:
+            return float(ends.get("vehicle_time", 0)) / 1e9
+        if time.monotonic() > deadline:
+            raise ReplayError(f"the viewer had not loaded the recording after {timeout_s:.0f} s")
+        time.sleep(0.2)
 
 
 def _stop_group(proc: subprocess.Popen[bytes]) -> None:
@@ -324,86 +340,3 @@ def _stop_group(proc: subprocess.Popen[bytes]) -> None:
                 return
             proc.poll()
             time.sleep(0.05)
-
-
-def replay(
-    target: Annotated[
-        Path, typer.Argument(help="A run directory or a .rrd recording.", show_default=False)
-    ],
-    web: Annotated[
-        bool, typer.Option("--web", help="Serve the web viewer on loopback and print its address.")
-    ] = False,
-    port: Annotated[int, typer.Option(help="Port of the web viewer (--web).")] = 9090,
-    screenshot_to: Annotated[
-        Path | None,
-        typer.Option("--screenshot", help="Render a PNG without a display.", show_default=False),
-    ] = None,
-    at: Annotated[
-        float | None,
-        typer.Option(
-            help="With --screenshot: the moment of the run, in seconds of vehicle time.",
-            show_default=False,
-        ),
-    ] = None,
-    summary: Annotated[
-        bool, typer.Option("--summary", help="Print what the recording holds.")
-    ] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="With --summary: as JSON.")] = False,
-) -> None:
-    """Open a run's recording in the viewer; or serve it, screenshot it, summarise it."""
-    files = recordings_in(target)
-    if at is not None and (screenshot_to is None or not math.isfinite(at) or at < 0):
-        raise _fail("--at needs --screenshot and a time of zero or more seconds")
-    if summary:
-        results = [summarise(f) for f in files]
-        if as_json:
-            typer.echo(json.dumps([r.to_json() for r in results]))
-        else:
-            for r in results:
-                _print_summary(r)
-        return
-    if screenshot_to is not None:
-        screenshot(files, screenshot_to, at)
-        _out.print(f"screenshot written to {screenshot_to}", markup=False)
-        return
-    viewer = _viewer()
-    if web:
-        cmd = [
-            viewer,
-            "--serve-web",
-            "--bind",
-            "127.0.0.1",
-            "--web-viewer-port",
-            str(port),
-            *map(str, files),
-        ]
-        _err.print(
-            f"web viewer on http://127.0.0.1:{port} (loopback only); Ctrl-C to stop", markup=False
-        )
-        raise typer.Exit(subprocess.call(cmd, env=dict(os.environ, RERUN_ANALYTICS="0")))
-    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
-        raise _fail(
-            "no display to open the viewer on: use --web (a browser on this machine), "
-            "--screenshot PNG or --summary"
-        )
-    raise typer.Exit(subprocess.call([viewer, *map(str, files)]))
-
-
-def _print_summary(r: RecordingSummary) -> None:
-    _out.print(
-        f"{r.path}: {r.duration_s:.1f} s of vehicle time, {r.steps} control steps, "
-        f"{len(r.stations)} stations, {len(r.events)} events",
-        markup=False,
-    )
-    for s in r.stations:
-        error = "-" if s["error_m"] is None else f"{s['error_m'] * 1000:.1f} mm"
-        tol = s["tolerance_m"]
-        verdict = (
-            ""
-            if s["error_m"] is None or tol is None
-            else ("  within tolerance" if s["error_m"] <= tol else "  OUT of tolerance")
-        )
-        _out.print(f"  station {s['id']}: error {error} at t={s['t']:.1f} s{verdict}", markup=False)
-    for t, level, text in r.events:
-        if level != "INFO" or text.startswith(("mission", "work")):
-            _out.print(f"  {t:8.1f} s  {level:5}  {text}", markup=False)

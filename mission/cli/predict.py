@@ -11,9 +11,9 @@ from rich import box
 from rich.console import Console
 from rich.table import Table
 
-from mission.plan_commands import load_and_check
+from mission.cli.common import read_calibrated_unit as load_calibrated_unit
+from mission.cli.plan import load_and_check
 from mission.predict import predict_plan
-from mission.run_command import load_calibrated_unit
 
 _err = Console(stderr=True, soft_wrap=True)
 _out = Console(soft_wrap=True)

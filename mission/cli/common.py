@@ -1,0 +1,97 @@
+"""What every command shares: the two consoles, the error printer and the exit codes."""
+
+from __future__ import annotations
+
+from enum import IntEnum
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import typer
+from rich.console import Console
+
+from mission.plan import CheckResult, Finding, LoadResult, PlanFileError, check_plan, load_plan
+from mission.vehicles import load_calibrated_unit, load_calibration
+from vehicle.calibration import CalibrationError, VehicleCalibration
+
+if TYPE_CHECKING:
+    from mission.predict import CalibratedUnit
+
+__all__ = [
+    "ExitCode",
+    "err",
+    "fail",
+    "load_and_check",
+    "out",
+    "predict_option",
+    "print_errors",
+    "read_calibrated_unit",
+    "read_calibration",
+    "say",
+]
+
+# soft_wrap: rich would otherwise wrap file:line:col lines at 80 columns.
+err = Console(stderr=True, soft_wrap=True)
+out = Console(soft_wrap=True)
+
+
+class ExitCode(IntEnum):
+    """The commands' exit codes (README: Commands)."""
+
+    COMPLETED = 0
+    FAILED = 1  # an invalid plan, a robot failure without --skip-failed
+    USAGE = 2
+    STOPPED = 3  # e-stop or vehicle fault: reset, then --resume
+    LINK_LOST = 4
+    INTERRUPTED = 130  # Ctrl-C: a controlled stop
+
+
+def say(message: str) -> None:
+    """A line on stderr, as it is (no markup, no highlighting)."""
+    err.print(message, markup=False, highlight=False)
+
+
+def fail(message: str, code: int = ExitCode.USAGE) -> typer.Exit:
+    """Print ``error: message`` on stderr; the exit to raise."""
+    say(f"error: {message}")
+    return typer.Exit(code)
+
+
+def print_errors(findings: list[Finding], path: Path) -> None:
+    """Each error finding as ``path:line:col: error: ...``."""
+    for f in findings:
+        if f.severity == "error":
+            say(f.format(str(path)))
+
+
+def predict_option(help_text: str) -> Any:
+    """``--predict N``: how many simulated missions a command predicts from (0: none)."""
+    return typer.Option("--predict", min=0, max=100_000, help=help_text)
+
+
+def load_and_check(
+    path: Path, *, desk_accuracy: bool = True
+) -> tuple[LoadResult, CheckResult | None]:
+    """Load and check a plan; a file that cannot be read exits 2 with one line."""
+    try:
+        loaded = load_plan(path)
+    except PlanFileError as exc:
+        raise fail(str(exc)) from None
+    if loaded.plan is None:
+        return loaded, None
+    return loaded, check_plan(loaded.plan, desk_accuracy=desk_accuracy)
+
+
+def read_calibration(path: Path | None) -> VehicleCalibration | None:
+    """A ``--calibration`` file, or exit 2 saying what is wrong with it."""
+    try:
+        return load_calibration(path)
+    except CalibrationError as exc:
+        raise fail(str(exc)) from None
+
+
+def read_calibrated_unit(path: Path | None) -> CalibratedUnit | None:
+    """A ``--calibration`` file with its fit's 1σ, or exit 2 saying what is wrong."""
+    try:
+        return load_calibrated_unit(path)
+    except CalibrationError as exc:
+        raise fail(str(exc)) from None

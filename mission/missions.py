@@ -1,0 +1,143 @@
+"""One run of a mission, wired: the executor, the robot, the recording, the odometry log.
+
+``trackpilot run`` checks its options, opens the run directory and the vehicle, and
+calls :func:`carry_out`; everything that observes the run (the recording, the
+odometry log for ``trackpilot calibrate``) is attached here, and closed here whatever
+way the run ends.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from mission.executor import Executor, MissionReport, StationResult
+from mission.links import InProcessLink, LinkStatus, VehicleLink
+from mission.odometry_log import OdometryLog
+from mission.plan import CheckResult
+from mission.plan.compile import Step
+from mission.plan.model import Plan
+from mission.robot import SimulatedRobot
+from mission.runfiles import RunDir, RunMeta
+from vehicle.sim.experiments import run_rng
+
+if TYPE_CHECKING:
+    from mission.predict import CalibratedUnit
+    from mission.recording import Recorder
+
+__all__ = ["MissionRun", "carry_out"]
+
+Progress = Callable[[Step, LinkStatus, dict[str, StationResult]], None]
+
+
+@dataclass(kw_only=True)
+class MissionRun:
+    """Everything a run is made of, opened and checked."""
+
+    plan: Plan
+    checked: CheckResult
+    steps: list[Step]
+    run_dir: RunDir
+    meta: RunMeta
+    checkpoint: dict[str, Any] | None
+    link: VehicleLink
+    record: bool = True
+    view: bool = False
+    serve: bool = False
+    predict_runs: int = 0  # predicted ellipses drawn into the recording (0: none)
+    calibrated_unit: CalibratedUnit | None = None
+    skip_failed: bool = False
+    fail_stations: frozenset[str] = field(default_factory=frozenset)
+
+
+def carry_out(
+    run: MissionRun,
+    *,
+    should_stop: Callable[[], bool],
+    progress: Progress | None = None,
+    on_serving: Callable[[str], None] | None = None,
+) -> MissionReport:
+    """Carry the plan out from the start or the checkpoint; the report. The link is
+    closed and every observer's file finished, whatever way the run ends."""
+    recorder = _recorder(run, on_serving) if run.record or run.view or run.serve else None
+    robot = SimulatedRobot(
+        run.run_dir.robot_journal,
+        run.fail_stations,
+        rng=run_rng(run.meta.seed, "robot", run.meta.resumes),
+    )
+    executor = Executor(
+        run.plan,
+        run.meta.plan_hash,
+        run.steps,
+        run.link,
+        robot,
+        run.run_dir,
+        skip_failed=run.skip_failed,
+        should_stop=should_stop,
+        progress=progress,
+        hold_line=run.link.holds_line,
+    )
+    odometry = _odometry(run.link)
+    _observe_stations(executor, run.plan, recorder, odometry)
+    try:
+        return executor.run_mission(run.checkpoint)
+    finally:
+        run.link.close()
+        if odometry is not None:
+            odometry.write(run.run_dir.path / run.meta.numbered("odometry", ".npz"))
+        if recorder is not None:
+            recorder.close()
+
+
+def _recorder(run: MissionRun, on_serving: Callable[[str], None] | None) -> Recorder:
+    from mission.recording import open_recorder
+
+    name = "recording.rrd" if run.meta.resumes == 0 else f"recording.resume-{run.meta.resumes}.rrd"
+    recorder, address = open_recorder(
+        run.run_dir.path / name,
+        run_key=run.meta.run_key,
+        plan=run.plan,
+        checked=run.checked,
+        link=run.link,
+        view=run.view,
+        serve=run.serve,
+    )
+    if address is not None and on_serving is not None:
+        on_serving(address)
+    if run.predict_runs:
+        from mission.predict import predict_plan
+
+        stations = predict_plan(
+            run.plan, run.checked, runs=run.predict_runs, unit=run.calibrated_unit
+        ).stations
+        recorder.log_prediction({s.id: s.ellipse() for s in stations})
+    return recorder
+
+
+def _odometry(link: VehicleLink) -> OdometryLog | None:
+    """Every step's dead reckoning and the measured stations, for trackpilot calibrate
+    (in process only: the network link does not carry the steps)."""
+    if not isinstance(link, InProcessLink):
+        return None
+    odometry = OdometryLog(link.controller.params)
+    link.observers.append(odometry.observe)
+    return odometry
+
+
+def _observe_stations(
+    executor: Executor, plan: Plan, recorder: Recorder | None, odometry: OdometryLog | None
+) -> None:
+    """The executor's records and stations to the recording and the odometry log."""
+    if recorder is not None:
+        executor.on_record = recorder.log_record
+    if recorder is None and odometry is None:
+        return
+
+    def station_observed(time_s: float, s: StationResult) -> None:
+        if recorder is not None:
+            recorder.log_station(time_s, s.id, s.estimated, s.measured, plan.tolerance_m)
+        if odometry is not None and s.measured is not None:
+            odometry.measured(time_s, s.measured)
+
+    executor.on_station = station_observed

@@ -1,0 +1,180 @@
+"""Opening a vehicle for a run: the in-process simulated one, or one over TCP.
+
+``open_vehicle`` is what ``trackpilot run`` calls; its errors are typed
+(:class:`VehicleOpenError`), and the simulated vehicle of a resumed run stands where
+the checkpoint left the one before it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from mission.links import InProcessLink, VehicleLink
+from mission.plan.model import Plan
+from vehicle import Controller, SetPose
+from vehicle.calibration import VehicleCalibration, apply_calibration, calibration_sigma
+from vehicle.params import ControllerParams, improved_params
+from vehicle.pose import Pose
+from vehicle.sim.experiments import run_rng, seeded_unit
+from vehicle.sim.model import PhysicalVehicle
+from vehicle.sim.total_station import TotalStation, TotalStationParams
+
+if TYPE_CHECKING:
+    from mission.predict import CalibratedUnit
+
+__all__ = [
+    "CONTROLLERS",
+    "VehicleOpenError",
+    "controller_params",
+    "load_calibrated_unit",
+    "load_calibration",
+    "open_simulated",
+    "open_vehicle",
+    "simulated_link",
+]
+
+CONTROLLERS = ("paper", "improved")
+
+
+class VehicleOpenError(Exception):
+    """The vehicle cannot be opened; ``unreachable`` when it did not answer at all."""
+
+    def __init__(self, message: str, *, unreachable: bool = False) -> None:
+        super().__init__(message)
+        self.unreachable = unreachable
+
+
+def controller_params(name: str, calibration: VehicleCalibration | None = None) -> ControllerParams:
+    """The controller core's parameters: the paper's, or with the improved options;
+    with a unit's calibration in place of the drawing's values when one is given."""
+    params = (
+        ControllerParams(improved=improved_params()) if name == "improved" else ControllerParams()
+    )
+    return params if calibration is None else apply_calibration(params, calibration)
+
+
+def load_calibration(path: Path | None) -> VehicleCalibration | None:
+    """A ``--calibration`` file (CalibrationError saying what is wrong), or None."""
+    return None if path is None else VehicleCalibration.load(path)
+
+
+def load_calibrated_unit(path: Path | None) -> CalibratedUnit | None:
+    """A ``--calibration`` file with its fit's 1σ, for a prediction of that unit."""
+    from mission.predict import CalibratedUnit
+
+    calibration = load_calibration(path)
+    if calibration is None or path is None:
+        return None
+    return CalibratedUnit(calibration, calibration_sigma(path))
+
+
+def simulated_link(
+    seed: int,
+    start: Pose,
+    *,
+    resumes: int = 0,
+    realtime: bool = False,
+    controller: str = "paper",
+    total_station: bool = False,
+    calibration: VehicleCalibration | None = None,
+) -> InProcessLink:
+    """The in-process simulated vehicle of ``seed`` at ``start``, with a simulated
+    total station tracking it when asked."""
+    unit, rng = seeded_unit(seed, resumes=resumes)
+    station = (
+        TotalStation(TotalStationParams(), run_rng(seed, "total_station", resumes))
+        if total_station
+        else None
+    )
+    vehicle = PhysicalVehicle(unit, rng, pose=start, total_station=station)
+    link = InProcessLink(Controller(controller_params(controller, calibration)), vehicle)
+    link.realtime = realtime
+    return link
+
+
+def open_simulated(
+    plan: Plan,
+    seed: int,
+    checkpoint: dict[str, Any] | None,
+    resumes: int = 0,
+    realtime: bool = False,
+    controller: str = "paper",
+    total_station: bool = False,
+    calibration: VehicleCalibration | None = None,
+) -> InProcessLink:
+    """The in-process simulated vehicle for a fresh run, or restored from a checkpoint.
+
+    A restored vehicle stands where the checkpoint left the one before it: at its true
+    pose, with its legs as they were and its estimate as it was.
+    """
+    options: dict[str, Any] = dict(
+        realtime=realtime,
+        controller=controller,
+        total_station=total_station,
+        calibration=calibration,
+    )
+    if checkpoint is None:
+        return simulated_link(seed, plan.start.pose, **options)
+    truth = Pose(*(checkpoint.get("truth") or _xyh(plan.start.pose)))
+    link = simulated_link(seed, truth, resumes=resumes, **options)
+    link.vehicle.place(truth, legs_down=checkpoint.get("legs") != "up")
+    link.runtime.tick()
+    est = checkpoint["estimated"]
+    link.execute(SetPose(Pose(est[0], est[1], est[2])))
+    return link
+
+
+def _xyh(pose: Pose) -> list[float]:
+    return [pose.x_m, pose.y_m, pose.heading_rad]
+
+
+def open_vehicle(
+    address: str,
+    plan: Plan,
+    *,
+    seed: int,
+    checkpoint: dict[str, Any] | None,
+    meta: dict[str, Any],
+    realtime: bool = False,
+    secret_file: Path | None = None,
+) -> VehicleLink:
+    """The run's vehicle: ``sim`` (in this process, as the run's metadata says) or
+    ``tcp://HOST:PORT`` (``trackpilot vehicle serve``)."""
+    if address == "sim":
+        calibration = meta.get("calibration")
+        return open_simulated(
+            plan,
+            seed,
+            checkpoint,
+            int(meta.get("resumes", 0)),
+            realtime,
+            str(meta.get("controller", "paper")),
+            bool(meta.get("total_station", False)),
+            VehicleCalibration(**calibration) if calibration else None,
+        )
+    if not address.startswith("tcp://"):
+        raise VehicleOpenError(f"--vehicle must be 'sim' or tcp://HOST:PORT, not {address!r}")
+    from mission.tcp_link import TcpLink, parse_address
+
+    try:
+        host, port = parse_address(address)
+    except ValueError as exc:
+        raise VehicleOpenError(str(exc)) from None
+    try:
+        secret = secret_file.read_bytes().strip() if secret_file is not None else None
+    except OSError as exc:
+        raise VehicleOpenError(f"cannot read the secret file {secret_file}: {exc}") from None
+    try:
+        link = TcpLink.connect(host, port, secret=secret)
+    except (OSError, ValueError) as exc:
+        message = f"cannot reach the vehicle at {address}: {exc}"
+        raise VehicleOpenError(message, unreachable=True) from None
+    if link.simulated and checkpoint is None:
+        # A served simulator starts wherever it was: put it at the plan's start, so
+        # that its truth is in the site's frame.
+        refused = link.place_simulated(plan.start.pose)
+        if refused:
+            link.close()
+            raise VehicleOpenError(f"cannot place the simulated vehicle at the start: {refused}")
+    return link
