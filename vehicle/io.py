@@ -8,12 +8,15 @@ vehicle implements it, and so will a driver for the real boards.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 from vehicle.fusion import Measurement
 
-__all__ = ["Outputs", "Readings", "VehicleIO"]
+__all__ = ["VALVE_LIMIT_VOLTS", "Outputs", "Readings", "VehicleIO"]
+
+VALVE_LIMIT_VOLTS = 5.0  # the valve input is limited to ±5 V (paper, Fig. 1)
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,6 +42,21 @@ class Outputs:
     right_volts: float
     legs_lower: bool
     legs_raise: bool
+
+    def limited(self, max_volts: float = VALVE_LIMIT_VOLTS) -> Outputs:
+        """What the valve drivers put out: each voltage within ±``max_volts``, a value
+        that is not a number as 0 V (the safe output), never both leg outputs at once."""
+
+        def clip(v: float) -> float:
+            return max(-max_volts, min(max_volts, v)) if math.isfinite(v) else 0.0
+
+        both = self.legs_lower and self.legs_raise
+        return Outputs(
+            left_volts=clip(self.left_volts),
+            right_volts=clip(self.right_volts),
+            legs_lower=self.legs_lower and not both,
+            legs_raise=self.legs_raise and not both,
+        )
 
     @staticmethod
     def safe() -> Outputs:

@@ -67,7 +67,7 @@ class IdealVehicle:
         )
 
     def write(self, outputs: Outputs) -> None:
-        self._outputs = outputs
+        self._outputs = outputs.limited()
 
     def read_estop(self) -> bool:
         return self.estop_closed

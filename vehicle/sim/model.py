@@ -264,8 +264,9 @@ class PhysicalVehicle:
         return volts, up, down
 
     def write(self, outputs: Outputs) -> None:
-        """Set the valve volts and the leg outputs until the next write."""
-        self._outputs = outputs
+        """Set the valve volts and the leg outputs until the next write (as the drivers
+        put them out: within ±5 V)."""
+        self._outputs = outputs.limited()
 
     def read_estop(self) -> bool:
         """The emergency circuit alone."""
