@@ -1,4 +1,4 @@
-"""The site plan, version 1 (``../shared/design/plan-format.md``): immutable, SI units.
+"""The site plan, version 1 (``docs/plans.md``): immutable, SI units.
 
 Lengths are metres and angles radians inside; the YAML's degrees are converted once,
 in the loader. Every element keeps the :class:`Mark` of the YAML node it came from,

@@ -1,0 +1,5 @@
+"""``python -m mission.cli``: the ``trackpilot`` command."""
+
+from mission.cli import main
+
+main()
