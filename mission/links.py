@@ -16,10 +16,10 @@ import numpy as np
 
 from vehicle import Controller, EStop, Reset, Stop
 from vehicle.commands import Command
-from vehicle.controller import Event, EventKind, State, Status
 from vehicle.pose import Pose
 from vehicle.runtime import Runtime, SimClock
 from vehicle.sim.model import PhysicalVehicle
+from vehicle.status import Event, EventKind, State, Status
 
 __all__ = [
     "InProcessLink",

@@ -25,11 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from vehicle.controller import Status
 from vehicle.io import Outputs, Readings
 from vehicle.params import ControllerParams
 from vehicle.pose import Pose
 from vehicle.sim.experiments import LapHooks
+from vehicle.status import Status
 
 __all__ = ["LapLogs", "OdometryLog", "OdometryRun", "load_runs"]
 

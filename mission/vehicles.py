@@ -7,11 +7,13 @@ the checkpoint left the one before it.
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from mission.links import InProcessLink, VehicleLink
 from mission.plan.model import Plan
+from mission.runfiles import RunMeta
 from vehicle import Controller, SetPose
 from vehicle.calibration import VehicleCalibration, apply_calibration, calibration_sigma
 from vehicle.params import ControllerParams, improved_params
@@ -108,16 +110,18 @@ def open_simulated(
     A restored vehicle stands where the checkpoint left the one before it: at its true
     pose, with its legs as they were and its estimate as it was.
     """
-    options: dict[str, Any] = dict(
+    link_at = partial(
+        simulated_link,
+        seed,
         realtime=realtime,
         controller=controller,
         total_station=total_station,
         calibration=calibration,
     )
     if checkpoint is None:
-        return simulated_link(seed, plan.start.pose, **options)
-    truth = Pose(*(checkpoint.get("truth") or _xyh(plan.start.pose)))
-    link = simulated_link(seed, truth, resumes=resumes, **options)
+        return link_at(plan.start.pose)
+    truth = Pose(*checkpoint["truth"]) if checkpoint.get("truth") else plan.start.pose
+    link = link_at(truth, resumes=resumes)
     link.vehicle.place(truth, legs_down=checkpoint.get("legs") != "up")
     link.runtime.tick()
     est = checkpoint["estimated"]
@@ -125,33 +129,27 @@ def open_simulated(
     return link
 
 
-def _xyh(pose: Pose) -> list[float]:
-    return [pose.x_m, pose.y_m, pose.heading_rad]
-
-
 def open_vehicle(
     address: str,
     plan: Plan,
     *,
-    seed: int,
     checkpoint: dict[str, Any] | None,
-    meta: dict[str, Any],
+    meta: RunMeta,
     realtime: bool = False,
     secret_file: Path | None = None,
 ) -> VehicleLink:
     """The run's vehicle: ``sim`` (in this process, as the run's metadata says) or
     ``tcp://HOST:PORT`` (``trackpilot vehicle serve``)."""
     if address == "sim":
-        calibration = meta.get("calibration")
         return open_simulated(
             plan,
-            seed,
+            meta.seed,
             checkpoint,
-            int(meta.get("resumes", 0)),
+            meta.resumes,
             realtime,
-            str(meta.get("controller", "paper")),
-            bool(meta.get("total_station", False)),
-            VehicleCalibration(**calibration) if calibration else None,
+            meta.controller,
+            meta.total_station,
+            VehicleCalibration(**meta.calibration) if meta.calibration else None,
         )
     if not address.startswith("tcp://"):
         raise VehicleOpenError(f"--vehicle must be 'sim' or tcp://HOST:PORT, not {address!r}")

@@ -15,20 +15,12 @@ from vehicle.commands import (
     Stop,
     Turn,
 )
-from vehicle.controller import (
-    CommandRefused,
-    Controller,
-    Event,
-    EventKind,
-    Fault,
-    State,
-    Status,
-    StepResult,
-)
+from vehicle.controller import Controller
 from vehicle.io import Outputs, Readings, VehicleIO
 from vehicle.legs import LegPosition
 from vehicle.params import ControllerParams
 from vehicle.pose import Pose
+from vehicle.status import CommandRefused, Event, EventKind, Fault, State, Status, StepResult
 
 __all__ = [
     "Command",

@@ -55,18 +55,7 @@ from vehicle.status import (
 )
 from vehicle.valve import speed_to_volts
 
-__all__ = [
-    "CommandRefused",
-    "Controller",
-    "DeadReckoningMode",
-    "Event",
-    "EventKind",
-    "Fault",
-    "OdometryStep",
-    "State",
-    "Status",
-    "StepResult",
-]
+__all__ = ["Controller"]
 
 
 class Controller:

@@ -46,6 +46,11 @@ class Outputs:
     def limited(self, max_volts: float = VALVE_LIMIT_VOLTS) -> Outputs:
         """What the valve drivers put out: each voltage within ±``max_volts``, a value
         that is not a number as 0 V (the safe output), never both leg outputs at once."""
+        in_range = -max_volts <= self.left_volts <= max_volts and (
+            -max_volts <= self.right_volts <= max_volts
+        )
+        if in_range and not (self.legs_lower and self.legs_raise):
+            return self  # what the controller writes every period: no new object
 
         def clip(v: float) -> float:
             return max(-max_volts, min(max_volts, v)) if math.isfinite(v) else 0.0

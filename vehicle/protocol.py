@@ -18,9 +18,9 @@ from vehicle.commands import (
     Stop,
     Turn,
 )
-from vehicle.controller import Status
 from vehicle.fusion import FaceSighting, MarkSighting, Measurement, PositionFix
 from vehicle.pose import Pose
+from vehicle.status import Status
 
 __all__ = [
     "MAX_LINE_BYTES",

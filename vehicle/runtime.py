@@ -36,8 +36,9 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from vehicle.commands import Command, EStop
-from vehicle.controller import CommandRefused, Controller, Event, EventKind, State, Status
+from vehicle.controller import Controller
 from vehicle.io import Outputs, VehicleIO
+from vehicle.status import CommandRefused, Event, EventKind, State, Status
 
 __all__ = [
     "Clock",

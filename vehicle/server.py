@@ -33,7 +33,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from vehicle.commands import EStop, Reset, Stop
-from vehicle.controller import EventKind, State
 from vehicle.protocol import (
     MAX_LINE_BYTES,
     PROTOCOL_VERSION,
@@ -44,6 +43,7 @@ from vehicle.protocol import (
     encode_status,
 )
 from vehicle.runtime import Runtime
+from vehicle.status import EventKind, State
 
 __all__ = ["ServerConfig", "VehicleServer", "is_loopback"]
 

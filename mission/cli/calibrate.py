@@ -8,15 +8,14 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 
 from mission.calibrate import NAMES, FitError, fit_calibration
+from mission.cli.common import err as _err
+from mission.cli.common import fail
+from mission.cli.common import out as _out
 from mission.odometry_log import LogError, load_runs
 from vehicle.calibration import CalibrationError, VehicleCalibration
 from vehicle.params import ControllerParams
-
-_err = Console(stderr=True, soft_wrap=True)
-_out = Console(soft_wrap=True)
 
 _UNITS = {
     "left_wheel_diameter_m": ("mm", 1000.0),
@@ -65,8 +64,7 @@ def calibrate(
         )
         fit = fit_calibration(logs, before)
     except (LogError, FitError, CalibrationError) as exc:
-        _err.print(f"error: {exc}", markup=False, highlight=False)
-        raise typer.Exit(1) from None
+        raise fail(f"{exc}", 1) from None
     report = fit.report()
     report["runs"] = [str(r.path) for r in logs]
     try:

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Any
 import typer
 from rich.console import Console
 
-from mission.plan import CheckResult, Finding, LoadResult, PlanFileError, check_plan, load_plan
+from mission.plan import CheckResult, LoadResult, Plan, PlanFileError, check_plan, load_plan
 from mission.vehicles import load_calibrated_unit, load_calibration
 from vehicle.calibration import CalibrationError, VehicleCalibration
 
@@ -23,10 +23,10 @@ __all__ = [
     "load_and_check",
     "out",
     "predict_option",
-    "print_errors",
     "read_calibrated_unit",
     "read_calibration",
     "say",
+    "valid_plan",
 ]
 
 # soft_wrap: rich would otherwise wrap file:line:col lines at 80 columns.
@@ -56,11 +56,16 @@ def fail(message: str, code: int = ExitCode.USAGE) -> typer.Exit:
     return typer.Exit(code)
 
 
-def print_errors(findings: list[Finding], path: Path) -> None:
-    """Each error finding as ``path:line:col: error: ...``."""
-    for f in findings:
-        if f.severity == "error":
-            say(f.format(str(path)))
+def valid_plan(path: Path, refused: str) -> tuple[Plan, CheckResult]:
+    """The plan at ``path``, loaded and checked; when it is not valid, its errors as
+    ``path:line:col: error: ...``, then ``error: <path> <refused>``, and exit 1."""
+    loaded, checked = load_and_check(path)
+    if checked is None or not checked.valid or loaded.plan is None:
+        for f in checked.findings if checked is not None else loaded.findings:
+            if f.severity == "error":
+                say(f.format(str(path)))
+        raise fail(f"{path} {refused}", ExitCode.FAILED)
+    return loaded.plan, checked
 
 
 def predict_option(help_text: str) -> Any:

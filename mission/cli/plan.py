@@ -5,51 +5,28 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 from rich import box
-from rich.console import Console
 from rich.table import Table
 
+from mission.cli.common import err as _err
+from mission.cli.common import fail, load_and_check, predict_option
+from mission.cli.common import out as _out
 from mission.plan import (
     CheckResult,
     Finding,
-    LoadResult,
     Plan,
-    PlanFileError,
-    check_plan,
     compile_plan,
-    load_plan,
 )
 from mission.plan.svg import render_svg
 from vehicle.pose import wrap_angle
 
 app = typer.Typer(help="Show and improve site plans.", no_args_is_help=True)
 
-_err = Console(stderr=True, soft_wrap=True)
-_out = Console(soft_wrap=True)
 
 PlanArg = Annotated[Path, typer.Argument(help="The site plan (YAML).", show_default=False)]
-
-
-def predict_option(help_text: str) -> Any:
-    """``--predict N``: how many simulated missions a command predicts from (0: none)."""
-    return typer.Option("--predict", min=0, max=100_000, help=help_text)
-
-
-def load_and_check(
-    path: Path, *, desk_accuracy: bool = True
-) -> tuple[LoadResult, CheckResult | None]:
-    """Load and check a plan; a file that cannot be read exits 2 with one line."""
-    try:
-        loaded = load_plan(path)
-    except PlanFileError as exc:
-        _err.print(f"error: {exc}", markup=False, highlight=False)
-        raise typer.Exit(2) from None
-    if loaded.plan is None:
-        return loaded, None
-    return loaded, check_plan(loaded.plan, desk_accuracy=desk_accuracy)
 
 
 def validate(
@@ -119,8 +96,7 @@ def show(
     if checked is None or loaded.plan is None:
         for f in loaded.findings:
             _err.print(f.format(str(plan)), markup=False, highlight=False)
-        _err.print(f"error: {plan} does not load; fix the errors above (trackpilot validate)")
-        raise typer.Exit(1)
+        raise fail(f"{plan} does not load; fix the errors above (trackpilot validate)", 1)
     p = loaded.plan
     steps = compile_plan(p, checked.items)
     clearance = {
@@ -163,8 +139,7 @@ def show(
                 checked.predicted_error_m.update({s.id: s.p95_error_m for s in stations})
             svg.write_text(render_svg(p, checked, ellipses=ellipses), encoding="utf-8")
         except OSError as exc:
-            _err.print(f"error: cannot write {svg}: {exc.strerror or exc}")
-            raise typer.Exit(2) from None
+            raise fail(f"cannot write {svg}: {exc.strerror or exc}") from None
         _out.print(f"drawn to {svg}", markup=False, highlight=False)
     if errors:
         raise typer.Exit(1)

@@ -11,8 +11,10 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
-from rich.console import Console
 
+from mission.cli.common import err as _err
+from mission.cli.common import fail
+from mission.cli.common import out as _out
 from mission.plan import Plan, PlanFileError, parse_plan
 from mission.plan.source import read_text
 from mission.planner.field import PlannerParams
@@ -20,8 +22,6 @@ from mission.planner.field import PlannerParams
 if TYPE_CHECKING:
     from mission.planner.planner import Outcome
 
-_err = Console(stderr=True, soft_wrap=True)
-_out = Console(soft_wrap=True)
 
 _DEFAULTS = PlannerParams()
 
@@ -77,8 +77,7 @@ def _load(path: Path) -> tuple[Plan, str]:
     try:
         source = read_text(path)
     except PlanFileError as exc:
-        _err.print(f"error: {exc}", markup=False, highlight=False)
-        raise typer.Exit(2) from None
+        raise fail(f"{exc}") from None
     loaded = parse_plan(source)
     if loaded.plan is None:
         for f in loaded.findings:

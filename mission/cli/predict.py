@@ -8,15 +8,12 @@ from typing import Annotated
 
 import typer
 from rich import box
-from rich.console import Console
 from rich.table import Table
 
+from mission.cli.common import out as _out
 from mission.cli.common import read_calibrated_unit as load_calibrated_unit
-from mission.cli.plan import load_and_check
+from mission.cli.common import valid_plan
 from mission.predict import predict_plan
-
-_err = Console(stderr=True, soft_wrap=True)
-_out = Console(soft_wrap=True)
 
 
 def predict(
@@ -36,19 +33,7 @@ def predict(
     as_json: Annotated[bool, typer.Option("--json", help="Print the prediction as JSON.")] = False,
 ) -> None:
     """Predict each station's error: N simulated missions on units of the vehicle profile."""
-    loaded, checked = load_and_check(plan)
-    if checked is None or loaded.plan is None or not checked.valid:
-        findings = checked.findings if checked is not None else loaded.findings
-        for f in findings:
-            if f.severity == "error":
-                _err.print(f.format(str(plan)), markup=False, highlight=False)
-        _err.print(
-            f"error: {plan} is not valid; fix it first (trackpilot validate)",
-            markup=False,
-            highlight=False,
-        )
-        raise typer.Exit(1)
-    p = loaded.plan
+    p, checked = valid_plan(plan, "is not valid; fix it first (trackpilot validate)")
     unit = load_calibrated_unit(calibration)
     result = predict_plan(p, checked, runs=runs, seed=seed, unit=unit)
     if as_json:

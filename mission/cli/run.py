@@ -18,16 +18,16 @@ from mission.cli.common import (
     ExitCode,
     err,
     fail,
-    load_and_check,
     out,
     predict_option,
     read_calibrated_unit,
     say,
+    valid_plan,
 )
 from mission.executor import MissionReport, StationResult, StopCause
 from mission.links import LinkStatus, VehicleLink
 from mission.missions import MissionRun, carry_out
-from mission.plan import CheckResult, compile_plan
+from mission.plan import compile_plan
 from mission.plan.compile import Step
 from mission.plan.model import Plan
 from mission.runfiles import RunDir, RunDirError, RunMeta, plan_hash, resume_run, start_run
@@ -139,7 +139,7 @@ def run(
     """Carry out a site plan: check it, drive it station by station, report each station."""
     _check_options(vehicle, controller, total_station, calibration, view)
     unit = read_calibrated_unit(calibration)
-    p, checked = _checked_plan(plan)
+    p, checked = valid_plan(plan, "is not a valid plan: nothing was sent to the vehicle")
     steps = compile_plan(p, checked.items)
     checks = any(s.kind == "check" for s in steps)
     if checks and vehicle == "sim" and controller != "improved" and resume is None:
@@ -215,17 +215,6 @@ def _check_options(
         )
 
 
-def _checked_plan(path: Path) -> tuple[Plan, CheckResult]:
-    """The plan, checked; its errors and exit 1 when it is not valid."""
-    loaded, checked = load_and_check(path)
-    if checked is None or not checked.valid or loaded.plan is None:
-        for f in checked.findings if checked is not None else loaded.findings:
-            if f.severity == "error":
-                say(f.format(str(path)))
-        raise fail(f"{path} is not a valid plan: nothing was sent to the vehicle", ExitCode.FAILED)
-    return loaded.plan, checked
-
-
 def _open_run_dir(
     resume: Path | None, out_dir: Path | None, plan: Plan, meta: RunMeta, steps: int
 ) -> tuple[RunDir, RunMeta, dict[str, object] | None]:
@@ -249,9 +238,8 @@ def _open_link(
         return open_vehicle(
             vehicle,
             plan,
-            seed=meta.seed,
             checkpoint=checkpoint,
-            meta=meta.to_json(),
+            meta=meta,
             realtime=realtime,
             secret_file=secret_file,
         )

@@ -13,9 +13,10 @@ from rich import box
 from rich.console import Console
 from rich.table import Table
 
+from mission.cli.common import err as _err
+from mission.cli.common import fail
 from vehicle import Controller, LegsDown, LegsUp, Line, Pose, Turn
 from vehicle.commands import Command
-from vehicle.controller import EventKind
 from vehicle.sim import IdealVehicle, ideal_params, run_commands
 from vehicle.sim.experiments import (
     PAPER_RESULTS,
@@ -26,16 +27,14 @@ from vehicle.sim.experiments import (
 )
 from vehicle.sim.model import PhysicalVehicle
 from vehicle.sim.profile import paper_profile
+from vehicle.status import EventKind
 
 app = typer.Typer(help="Run the controller core against a simulated vehicle.", no_args_is_help=True)
-
-_err = Console(stderr=True, soft_wrap=True)
 
 
 def _check_positive(value: int, name: str) -> None:
     if value < 1:
-        _err.print(f"error: {name} must be at least 1, got {value}")
-        raise typer.Exit(2)
+        raise fail(f"{name} must be at least 1, got {value}")
 
 
 @app.command("demo")
@@ -60,8 +59,7 @@ def demo(
         vehicle = PhysicalVehicle(unit, np.random.default_rng(child_seed(root, 1)))
         result = run_commands(controller, vehicle, commands, periods=vehicle.periods())
     else:
-        _err.print(f"error: unknown plant {plant!r}: use 'paper' or 'ideal'")
-        raise typer.Exit(2)
+        raise fail(f"unknown plant {plant!r}: use 'paper' or 'ideal'")
     est = controller.pose
     true = vehicle.truth
     error_m = math.hypot(est.x_m - true.x_m, est.y_m - true.y_m)
@@ -101,8 +99,7 @@ def demo(
             f"error {error_m * 1000:.1f} mm."
         )
     if not result.completed:
-        _err.print(f"error: the demo stopped: {result.reason}")
-        raise typer.Exit(1)
+        raise fail(f"the demo stopped: {result.reason}", 1)
 
 
 @app.command("paper")
@@ -146,8 +143,7 @@ def paper(
         )
         raise typer.Exit(2)
     if controller not in ("paper", "improved", "both"):
-        _err.print(f"error: --controller must be paper, improved or both, not {controller!r}")
-        raise typer.Exit(2)
+        raise fail(f"--controller must be paper, improved or both, not {controller!r}")
     which = ["paper", "improved"] if controller == "both" else [controller]
     tables = {
         name: paper_table(
@@ -248,16 +244,13 @@ def umbmark_command(
     from mission.vehicles import CONTROLLERS, controller_params
 
     if not (math.isfinite(side) and side > 0):
-        _err.print(f"error: --side must be a positive number of metres, got {side}")
-        raise typer.Exit(2)
+        raise fail(f"--side must be a positive number of metres, got {side}")
     if controller not in CONTROLLERS:
-        _err.print(f"error: --controller must be paper or improved, not {controller!r}")
-        raise typer.Exit(2)
+        raise fail(f"--controller must be paper or improved, not {controller!r}")
     params = controller_params(controller, load_calibration(calibration))
     laps_logs = LapLogs(params)
     if out is not None and out.exists() and any(out.iterdir()):
-        _err.print(f"error: {out} exists and is not empty: choose another --out")
-        raise typer.Exit(2)
+        raise fail(f"{out} exists and is not empty: choose another --out")
     try:
         r = umbmark(
             seed=seed,
@@ -269,8 +262,7 @@ def umbmark_command(
             laps=laps,
         )
     except ValueError as exc:
-        _err.print(f"error: {exc}")
-        raise typer.Exit(2) from None
+        raise fail(f"{exc}") from None
     if out is not None:
         try:
             out.mkdir(parents=True, exist_ok=True)
@@ -279,8 +271,7 @@ def umbmark_command(
                 lap.mkdir(exist_ok=True)
                 log.write(lap / "odometry.npz")
         except OSError as exc:
-            _err.print(f"error: cannot write the laps into {out}: {exc.strerror or exc}")
-            raise typer.Exit(2) from None
+            raise fail(f"cannot write the laps into {out}: {exc.strerror or exc}") from None
     data = {
         "seed": seed,
         "unit": seed if unit is None else unit,

@@ -11,8 +11,10 @@ from typing import Annotated
 
 import numpy as np
 import typer
-from rich.console import Console
 
+from mission.cli.common import err as _err
+from mission.cli.common import fail
+from mission.cli.common import out as _out
 from mission.tcp_link import TcpLink, parse_address
 from vehicle import Controller
 from vehicle.commands import Command, LegsDown, LegsUp, Line, Turn
@@ -26,8 +28,6 @@ from vehicle.sim.profile import paper_profile
 app = typer.Typer(
     help="The vehicle: serve its controller core, and hand controls.", no_args_is_help=True
 )
-_err = Console(stderr=True, soft_wrap=True)
-_out = Console(soft_wrap=True)
 
 VehicleOpt = Annotated[str, typer.Option("--vehicle", help="tcp://HOST:PORT of the vehicle.")]
 SecretOpt = Annotated[
@@ -41,11 +41,9 @@ def _secret(path: Path | None) -> bytes | None:
     try:
         data = path.read_bytes().strip()
     except OSError as exc:
-        _err.print(f"error: cannot read the secret file {path}: {exc.strerror or exc}")
-        raise typer.Exit(2) from None
+        raise fail(f"cannot read the secret file {path}: {exc.strerror or exc}") from None
     if len(data) < 16:
-        _err.print(f"error: the secret in {path} is too short: use at least 16 characters")
-        raise typer.Exit(2)
+        raise fail(f"the secret in {path} is too short: use at least 16 characters")
     return data
 
 
@@ -82,15 +80,12 @@ def serve(
     from mission.vehicles import CONTROLLERS, controller_params
 
     if controller_name not in CONTROLLERS:
-        _err.print(f"error: --controller must be 'paper' or 'improved', not {controller_name!r}")
-        raise typer.Exit(2)
+        raise fail(f"--controller must be 'paper' or 'improved', not {controller_name!r}")
     params = controller_params(controller_name, load_calibration(calibration))
     if not sim:
-        _err.print("error: only the simulated vehicle exists so far: give --sim")
-        raise typer.Exit(2)
+        raise fail("only the simulated vehicle exists so far: give --sim")
     if not (math.isfinite(speedup) and 0 < speedup <= 100):
-        _err.print(f"error: --speedup must be between 0 and 100, got {speedup}")
-        raise typer.Exit(2)
+        raise fail(f"--speedup must be between 0 and 100, got {speedup}")
     root = np.random.SeedSequence(seed)
     unit = paper_profile().sample_unit(np.random.default_rng(child_seed(root, 0)))
     vehicle = PhysicalVehicle(unit, np.random.default_rng(child_seed(root, 1)))
@@ -114,8 +109,7 @@ def serve(
         config = ServerConfig(bind=bind, port=port, secret=_secret(secret_file))
         server = VehicleServer(runtime, config, truth=truth, place=place)
     except (ValueError, OSError) as exc:
-        _err.print(f"error: cannot serve on {bind}:{port}: {exc}")
-        raise typer.Exit(2) from None
+        raise fail(f"cannot serve on {bind}:{port}: {exc}") from None
     runtime.start()
     server.start()
     done = threading.Event()
@@ -141,8 +135,7 @@ def _connect(vehicle: str, secret_file: Path | None) -> TcpLink:
         host, port = parse_address(vehicle)
         return TcpLink.connect(host, port, secret=_secret(secret_file))
     except (OSError, ValueError) as exc:
-        _err.print(f"error: cannot reach the vehicle at {vehicle}: {exc}")
-        raise typer.Exit(4) from None
+        raise fail(f"cannot reach the vehicle at {vehicle}: {exc}", 4) from None
 
 
 @app.command("status")
@@ -188,8 +181,7 @@ def reset(vehicle: VehicleOpt, secret_file: SecretOpt = None) -> None:
     finally:
         link.close()
     if refused:
-        _err.print(f"error: reset refused: {refused}")
-        raise typer.Exit(1)
+        raise fail(f"reset refused: {refused}", 1)
     _out.print("reset: the vehicle is ready")
 
 
@@ -234,6 +226,5 @@ def move(
         else f" at ({s.x_m:.3f} m, {s.y_m:.3f} m, {math.degrees(s.heading_rad):.1f}°)"
     )
     if outcome.kind != "done":
-        _err.print(f"error: {outcome.kind}: {outcome.detail}{where}")
-        raise typer.Exit(1)
+        raise fail(f"{outcome.kind}: {outcome.detail}{where}", 1)
     _out.print(f"done: {outcome.detail}{where}", markup=False)

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from vehicle import Controller, LegsDown, Line, State, Turn
-from vehicle.controller import Fault
 from vehicle.sim.model import FaultKind, InjectedFault, PhysicalVehicle
 from vehicle.sim.profile import paper_profile
+from vehicle.status import Fault
 
 
 @dataclass

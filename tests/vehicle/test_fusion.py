@@ -8,13 +8,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vehicle.commands import Fix, Line
-from vehicle.controller import CommandRefused, EventKind
 from vehicle.fusion import FaceSighting, MarkSighting, PoseFilter, PositionFix
 from vehicle.motion import LinearMove
 from vehicle.params import ControllerParams, FusionParams, LinearMoveParams, improved_params
 from vehicle.pose import Pose
 from vehicle.protocol import decode_command, encode_command
 from vehicle.sim.total_station import TotalStation, TotalStationParams
+from vehicle.status import CommandRefused, EventKind
 
 from .helpers import readings, ready_controller
 

@@ -112,10 +112,11 @@ def test_automatic_take_up_makes_slack_present_as_good_as_taken_up_by_hand():
 
 def test_take_up_happens_once_and_a_stop_ends_it():
     from vehicle.commands import Stop
-    from vehicle.controller import Controller, State
+    from vehicle.controller import Controller
     from vehicle.sim.loop import run_commands
     from vehicle.sim.model import PhysicalVehicle
     from vehicle.sim.profile import paper_profile
+    from vehicle.status import State
 
     params = ControllerParams(improved=improved_params())
     controller = Controller(params)

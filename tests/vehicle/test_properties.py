@@ -8,8 +8,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from vehicle import Controller, LegsDown, LegsUp, Line, Reset, State, Turn
-from vehicle.controller import CommandRefused
 from vehicle.sim import IdealVehicle, ideal_params, run_commands
+from vehicle.status import CommandRefused
 
 from .helpers import readings
 

@@ -13,9 +13,10 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from vehicle.commands import Command
-from vehicle.controller import Controller, Event, EventKind, State, Status
+from vehicle.controller import Controller
 from vehicle.io import Outputs, Readings
 from vehicle.pose import Pose
+from vehicle.status import Event, EventKind, State, Status
 
 __all__ = ["LoopResult", "SimulatedVehicle", "StepObserver", "run_commands"]
 
