@@ -31,7 +31,7 @@ import rerun.blueprint as rrb
 import shapely
 
 from mission.links import StepSample, VehicleLink
-from mission.plan.check import CheckResult
+from mission.plan.check import CheckResult, ThingKind
 from mission.plan.geometry import footprints
 from mission.plan.model import Plan
 
@@ -238,8 +238,8 @@ class Recorder:
             rr.LineStrips2D([boundary], colors=[_GREY], radii=[0.03]),
             static=True,
         )
-        walls = [t for t in checked.things if t.name.startswith("wall")]
-        obstacles = [t for t in checked.things if not t.name.startswith("wall")]
+        walls = [t for t in checked.things if t.kind is ThingKind.WALL]
+        obstacles = [t for t in checked.things if t.kind is ThingKind.OBSTACLE]
         if walls:
             rec.log(
                 "site/plan/walls",

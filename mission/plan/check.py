@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import Enum
 
 import numpy as np
 import shapely
@@ -46,6 +47,13 @@ class EstimateParams:
     max_turns_between_stations: int = 2  # more is worth a warning (paper 3.1)
 
 
+class ThingKind(Enum):
+    """What a thing the footprint must keep clear of is."""
+
+    WALL = "wall"
+    OBSTACLE = "obstacle"
+
+
 @dataclass(frozen=True, slots=True)
 class Thing:
     """Something the footprint must keep clear of: an obstacle or a wall."""
@@ -53,6 +61,7 @@ class Thing:
     name: str
     geometry: shapely.Geometry
     mark: Mark
+    kind: ThingKind
 
 
 @dataclass(frozen=True, slots=True)
@@ -147,7 +156,9 @@ def site_geometry(plan: Plan) -> tuple[shapely.Polygon | None, list[Thing], list
         ok = shapely.is_valid(polygons) & (shapely.area(polygons) > 0.0)
         for obstacle, polygon, good in zip(candidates, polygons, ok.tolist(), strict=True):
             if good:
-                things.append(Thing(f"obstacle '{obstacle.name}'", polygon, obstacle.mark))
+                things.append(
+                    Thing(f"obstacle '{obstacle.name}'", polygon, obstacle.mark, ThingKind.OBSTACLE)
+                )
             else:
                 findings += _polygon_findings(
                     obstacle.polygon, obstacle.mark, f"obstacle '{obstacle.name}'"
@@ -162,7 +173,8 @@ def site_geometry(plan: Plan) -> tuple[shapely.Polygon | None, list[Thing], list
             )
             continue
         body = line.buffer(site.wall_thickness_m / 2, cap_style="flat", join_style="mitre")
-        things.append(Thing(f"wall {k + 1} (line {wall.mark.line})", body, wall.mark))
+        name = f"wall {k + 1} (line {wall.mark.line})"
+        things.append(Thing(name, body, wall.mark, ThingKind.WALL))
     return boundary, things, findings
 
 
@@ -185,9 +197,7 @@ def check_plan(
     the stations' accuracy warnings to the caller (``trackpilot validate --predict``)."""
     params = params or ControllerParams()
     estimate = estimate or EstimateParams()
-    findings: list[Finding] = []
-    boundary, things, site_findings = site_geometry(plan)
-    findings += site_findings
+    boundary, things, findings = site_geometry(plan)
     if not plan.route and plan.targets_mark is not None:
         findings.append(
             Finding.at(
@@ -198,76 +208,127 @@ def check_plan(
             )
         )
     items = trace_route(plan, params.geometry)
-    clearance = plan.vehicle.clearance_m
-    start = plan.start.pose
+    findings += _start_findings(plan, boundary, things)
+    sweep = _Sweep.of(plan, items)
+    sweep.against_things(things, plan.vehicle.clearance_m)
+    sweep.against_boundary(boundary, plan.vehicle.clearance_m)
+    findings += _clearance_findings(plan, items, things, sweep)
+    findings += _station_findings(plan, items)
+    findings += _check_findings(plan, items, things)
+    predicted = _accuracy_budget(plan, estimate)
+    findings += _warnings(plan, predicted if desk_accuracy else {}, estimate)
+    findings.sort(key=lambda f: (f.line, f.column, f.severity))
+    return CheckResult(
+        findings=findings,
+        summary=_summary(plan, items, sweep, params, estimate),
+        items=items,
+        item_clearance_m=sweep.item_clearance(len(items)),
+        things=things,
+        boundary=boundary,
+        violating_hulls=[sweep.hulls[h] for h in sorted(sweep.violating)],
+        predicted_error_m=predicted,
+    )
 
-    # The start pose must be on the free floor.
-    start_point = shapely.Point(start.x_m, start.y_m)
-    if boundary is not None and not boundary.covers(start_point):
+
+def _start_findings(
+    plan: Plan, boundary: shapely.Polygon | None, things: list[Thing]
+) -> list[Finding]:
+    """The start pose must be on the free floor."""
+    start = plan.start.pose
+    where = f"the start ({start.x_m:g}, {start.y_m:g})"
+    point = shapely.Point(start.x_m, start.y_m)
+    findings = []
+    if boundary is not None and not boundary.covers(point):
         findings.append(
-            Finding.at(
-                plan.start.mark,
-                "error",
-                f"the start ({start.x_m:g}, {start.y_m:g}) is outside the site boundary",
-            )
+            Finding.at(plan.start.mark, "error", f"{where} is outside the site boundary")
         )
     for thing in things:
-        if thing.geometry.covers(start_point):
-            findings.append(
-                Finding.at(
-                    plan.start.mark,
-                    "error",
-                    f"the start ({start.x_m:g}, {start.y_m:g}) is inside {thing.name}",
-                )
-            )
+        if thing.geometry.covers(point):
+            findings.append(Finding.at(plan.start.mark, "error", f"{where} is inside {thing.name}"))
+    return findings
 
-    # Every swept hull, with the route item it belongs to (-1: the start footprint).
-    start_hull = shapely.Polygon(footprint(start, plan.vehicle.length_m, plan.vehicle.width_m))
-    hulls = np.concatenate([[start_hull], *[g.hulls for g in items]])
-    per_item = np.array([len(g.hulls) for g in items], dtype=int)
-    owner = np.concatenate([[-1], np.repeat(np.arange(len(items)), per_item)])
-    sag = np.concatenate([[0.0], np.repeat([g.sag_m for g in items], per_item)])
-    nearest = np.full(len(hulls), np.inf)
-    violating: set[int] = set()
-    per_pair: dict[tuple[int, int], tuple[float, int]] = {}
 
-    if things:
+@dataclass
+class _Sweep:
+    """Every swept hull, with the route item it belongs to (-1: the start footprint),
+    and what the clearance checks found of them."""
+
+    hulls: np.ndarray
+    owner: np.ndarray
+    sag: np.ndarray  # how far a curve's chords cut inside the true arc, per hull
+    nearest: np.ndarray  # each hull's clearance to the nearest thing or edge
+    violating: set[int] = field(default_factory=set)
+    # The closest approach per (item, thing) pair (thing -1: the boundary), with its hull.
+    per_pair: dict[tuple[int, int], tuple[float, int]] = field(default_factory=dict)
+    boundary_out: dict[int, float] = field(default_factory=dict)  # per item, metres
+
+    @staticmethod
+    def of(plan: Plan, items: list[ItemGeometry]) -> _Sweep:
+        start = footprint(plan.start.pose, plan.vehicle.length_m, plan.vehicle.width_m)
+        hulls = np.concatenate([[shapely.Polygon(start)], *[g.hulls for g in items]])
+        per_item = np.array([len(g.hulls) for g in items], dtype=int)
+        owner = np.concatenate([[-1], np.repeat(np.arange(len(items)), per_item)])
+        sag = np.concatenate([[0.0], np.repeat([g.sag_m for g in items], per_item)])
+        return _Sweep(hulls, owner, sag, np.full(len(hulls), np.inf))
+
+    def _too_close(self, h: int, thing: int, distance_m: float) -> None:
+        self.violating.add(h)
+        key = (int(self.owner[h]), thing)
+        if key not in self.per_pair or distance_m < self.per_pair[key][0]:
+            self.per_pair[key] = (distance_m, h)
+
+    def against_things(self, things: list[Thing], clearance_m: float) -> None:
+        if not things:
+            return
         geoms = np.asarray([t.geometry for t in things])
         tree = shapely.STRtree(geoms)
-        near_idx, near_dist = tree.query_nearest(hulls, return_distance=True, all_matches=False)
-        nearest[near_idx[0]] = near_dist - sag[near_idx[0]]
-        pairs = tree.query(hulls, predicate="dwithin", distance=clearance + float(sag.max()))
-        if pairs.size:
-            dist = shapely.distance(hulls[pairs[0]], geoms[pairs[1]]) - sag[pairs[0]]
-            for h, t, d in zip(pairs[0].tolist(), pairs[1].tolist(), dist.tolist(), strict=True):
-                if d < clearance - 1e-9:
-                    violating.add(h)
-                    key = (int(owner[h]), t)
-                    if key not in per_pair or d < per_pair[key][0]:
-                        per_pair[key] = (d, h)
+        idx, dist = tree.query_nearest(self.hulls, return_distance=True, all_matches=False)
+        self.nearest[idx[0]] = dist - self.sag[idx[0]]
+        reach = clearance_m + float(self.sag.max())
+        pairs = tree.query(self.hulls, predicate="dwithin", distance=reach)
+        if not pairs.size:
+            return
+        dist = shapely.distance(self.hulls[pairs[0]], geoms[pairs[1]]) - self.sag[pairs[0]]
+        for h, t, d in zip(pairs[0].tolist(), pairs[1].tolist(), dist.tolist(), strict=True):
+            if d < clearance_m - 1e-9:
+                self._too_close(h, t, d)
 
-    boundary_out: dict[int, float] = {}
-    if boundary is not None:
+    def against_boundary(self, boundary: shapely.Polygon | None, clearance_m: float) -> None:
+        if boundary is None:
+            return
         shapely.prepare(boundary)
-        edge = boundary.exterior
-        bdist = shapely.distance(hulls, edge) - sag
+        hulls = self.hulls
+        bdist = shapely.distance(hulls, boundary.exterior) - self.sag
         inside = shapely.within(hulls, boundary)
-        nearest = np.minimum(nearest, np.where(inside, bdist, -1.0))
+        self.nearest = np.minimum(self.nearest, np.where(inside, bdist, -1.0))
         coords, index = shapely.get_coordinates(hulls, return_index=True)
         vertex_out = shapely.distance(shapely.points(coords), boundary)
         out_by = np.zeros(len(hulls))
         np.maximum.at(out_by, index, vertex_out)
         # Only the few hulls outside or too near the edge need a Python look.
         for h in np.flatnonzero(~inside).tolist():
-            o = int(owner[h])
-            violating.add(h)
-            boundary_out[o] = max(boundary_out.get(o, 0.0), float(out_by[h]), 1e-3)
-        for h in np.flatnonzero(inside & (bdist < clearance - 1e-9)).tolist():
-            o = int(owner[h])
-            violating.add(h)
-            key = (o, -1)
-            if key not in per_pair or bdist[h] < per_pair[key][0]:
-                per_pair[key] = (float(bdist[h]), h)
+            o = int(self.owner[h])
+            self.violating.add(h)
+            self.boundary_out[o] = max(self.boundary_out.get(o, 0.0), float(out_by[h]), 1e-3)
+        for h in np.flatnonzero(inside & (bdist < clearance_m - 1e-9)).tolist():
+            self._too_close(h, -1, float(bdist[h]))
+
+    def item_clearance(self, items: int) -> list[float | None]:
+        """Each route item's least clearance (None: nothing near)."""
+        out: list[float | None] = []
+        for i in range(items):
+            values = self.nearest[self.owner == i]
+            finite = values[np.isfinite(values)]
+            out.append(float(finite.min()) if finite.size else None)
+        return out
+
+
+def _clearance_findings(
+    plan: Plan, items: list[ItemGeometry], things: list[Thing], sweep: _Sweep
+) -> list[Finding]:
+    """Each item that leaves the boundary, hits a thing or comes too near one: at most
+    ``MAX_FINDINGS_PER_ITEM`` of them per item, then how many more."""
+    clearance = plan.vehicle.clearance_m
 
     def where(o: int) -> tuple[Mark, str]:
         if o < 0:
@@ -275,13 +336,14 @@ def check_plan(
         item = items[o].item
         return item.mark, describe_item(item)
 
+    findings: list[Finding] = []
     counts: dict[int, int] = {}
-    for o, out in sorted(boundary_out.items()):
+    for o, out in sorted(sweep.boundary_out.items()):
         mark, who = where(o)
         findings.append(Finding.at(mark, "error", f"{who} leaves the site boundary by {out:.2f} m"))
         counts[o] = counts.get(o, 0) + 1
-    for (o, t), (d, h) in sorted(per_pair.items(), key=lambda kv: (kv[0][0], kv[1][0])):
-        if o in boundary_out and t == -1:
+    for (o, t), (d, h) in sorted(sweep.per_pair.items(), key=lambda kv: (kv[0][0], kv[1][0])):
+        if o in sweep.boundary_out and t == -1:
             continue
         counts[o] = counts.get(o, 0) + 1
         if counts[o] > MAX_FINDINGS_PER_ITEM:
@@ -289,7 +351,7 @@ def check_plan(
         mark, who = where(o)
         name = "the site boundary" if t == -1 else things[t].name
         if d <= 0.0 and t >= 0:
-            overlap = _overlap_text(hulls[h], things[t].geometry)
+            overlap = _overlap_text(sweep.hulls[h], things[t].geometry)
             message = f"{who} hits {name}: the swept footprint {overlap}"
         else:
             message = (
@@ -300,40 +362,25 @@ def check_plan(
     for o, n in counts.items():
         if n > MAX_FINDINGS_PER_ITEM:
             mark, who = where(o)
-            findings.append(
-                Finding.at(
-                    mark, "error", f"{who}: {n - MAX_FINDINGS_PER_ITEM} more collisions not listed"
-                )
-            )
+            more = f"{who}: {n - MAX_FINDINGS_PER_ITEM} more collisions not listed"
+            findings.append(Finding.at(mark, "error", more))
+    return findings
 
-    findings += _station_findings(plan, items)
-    findings += _check_findings(plan, items, things)
-    predicted = _accuracy_budget(plan, estimate)
-    findings += _warnings(plan, predicted if desk_accuracy else {}, estimate)
 
-    item_clearance: list[float | None] = []
-    for i in range(len(items)):
-        values = nearest[owner == i]
-        finite = values[np.isfinite(values)]
-        item_clearance.append(float(finite.min()) if finite.size else None)
-    finite_all = nearest[np.isfinite(nearest)]
-    summary = Summary(
+def _summary(
+    plan: Plan,
+    items: list[ItemGeometry],
+    sweep: _Sweep,
+    params: ControllerParams,
+    estimate: EstimateParams,
+) -> Summary:
+    finite = sweep.nearest[np.isfinite(sweep.nearest)]
+    return Summary(
         stations=len(plan.stations),
         distance_m=sum(g.length_m for g in items),
         turns=sum(1 for i in plan.route if isinstance(i, TurnItem)),
         duration_s=_duration(plan, params, estimate),
-        min_clearance_m=float(max(finite_all.min(), 0.0)) if finite_all.size else None,
-    )
-    findings.sort(key=lambda f: (f.line, f.column, f.severity))
-    return CheckResult(
-        findings=findings,
-        summary=summary,
-        items=items,
-        item_clearance_m=item_clearance,
-        things=things,
-        boundary=boundary,
-        violating_hulls=[hulls[h] for h in sorted(violating)],
-        predicted_error_m=predicted,
+        min_clearance_m=float(max(finite.min(), 0.0)) if finite.size else None,
     )
 
 

@@ -11,7 +11,7 @@ from html import escape
 
 import shapely
 
-from mission.plan.check import CheckResult
+from mission.plan.check import CheckResult, ThingKind
 from mission.plan.landmarks import face_foot
 from mission.plan.model import CheckItem, Plan, StationItem
 
@@ -98,7 +98,26 @@ def render_svg(
     everything = shapely.union_all([site, *swept_parts])
     c = _Canvas(everything.bounds)
     w, h = WIDTH_PX, c.height
+    _draw_background(c, site)
+    _draw_route(c, result, swept_parts)
+    _draw_things(c, result)
+    _draw_violations(c, plan, result)
+    _draw_landmarks(c, plan)
+    _draw_checks(c, plan, result)
+    _draw_start(c, plan)
+    _draw_stations(c, plan, result, ellipses)
+    bar_end_x, bar_y = _draw_north_and_scale(c, everything)
+    _draw_title(c, plan, result, title)
+    _draw_legend(c, plan, bar_end_x + 60, bar_y)
+    body = "\n".join(c.parts)
+    return (
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" '
+        f'viewBox="0 0 {w} {h}">\n<title>{escape(plan.name)}</title>\n{body}\n</svg>\n'
+    )
 
+
+def _draw_background(c: _Canvas, site: shapely.Polygon) -> None:
+    """The hatch and arrow definitions, the page, and the free floor."""
     c.add(
         '<defs><pattern id="hatch" width="8" height="8" patternUnits="userSpaceOnUse" '
         'patternTransform="rotate(45)"><line x1="0" y1="0" x2="0" y2="8" stroke="#8a6d3b" '
@@ -107,9 +126,12 @@ def render_svg(
         'markerHeight="5" orient="auto-start-reverse"><path d="M0,0 L10,5 L0,10 z" '
         'fill="#1f5fa8"/></marker></defs>'
     )
-    c.add(f'<rect x="0" y="0" width="{w}" height="{h}" fill="#f4f4f1"/>')
+    c.add(f'<rect x="0" y="0" width="{WIDTH_PX}" height="{c.height}" fill="#f4f4f1"/>')
     # The free floor.
     c.add(f'<path d="{c.path(site)}" fill="white" stroke="#333" stroke-width="3"/>')
+
+
+def _draw_route(c: _Canvas, result: CheckResult, swept_parts: list[shapely.Geometry]) -> None:
     # The swept footprint, then the centre path with direction arrows.
     swept = shapely.union_all(swept_parts) if swept_parts else None
     if swept is not None:
@@ -124,9 +146,12 @@ def render_svg(
                 f'<polyline points="{path_pts}" fill="none" stroke="#1f5fa8" stroke-width="2" '
                 'marker-end="url(#arrow)"/>'
             )
+
+
+def _draw_things(c: _Canvas, result: CheckResult) -> None:
     # Walls and obstacles.
     for thing in result.things:
-        is_wall = thing.name.startswith("wall")
+        is_wall = thing.kind is ThingKind.WALL
         fill = "#555" if is_wall else "url(#hatch)"
         c.add(
             f'<path d="{c.path(thing.geometry)}" fill="{fill}" stroke="#333" stroke-width="1.5"/>'
@@ -145,6 +170,9 @@ def render_svg(
                 anchor="middle",
                 fill="#6b4f1d",
             )
+
+
+def _draw_violations(c: _Canvas, plan: Plan, result: CheckResult) -> None:
     # Violations in red, on top.
     if result.violating_hulls:
         bad = shapely.union_all(result.violating_hulls)
@@ -158,6 +186,9 @@ def render_svg(
                     f'<path d="{c.path(thing.geometry)}" fill="none" stroke="#e0301e" '
                     'stroke-width="3"/>'
                 )
+
+
+def _draw_landmarks(c: _Canvas, plan: Plan) -> None:
     # Landmarks (purple: faces as bars, marks as crosses) and the checks that sight them.
     for lm in plan.site.landmarks:
         ends = [c.xy(x, y) for x, y in lm.points]
@@ -176,6 +207,10 @@ def render_svg(
                 'stroke-width="3"/>'
             )
         c.text(mx + 8, my - 8, lm.id, size=11, anchor="start", fill="#7b3fa0")
+
+
+def _draw_checks(c: _Canvas, plan: Plan, result: CheckResult) -> None:
+    """Each check's sight lines to its landmarks, and its mark."""
     for g in result.items:
         if isinstance(g.item, CheckItem):
             px, py = c.xy(g.after.x_m, g.after.y_m)
@@ -198,6 +233,9 @@ def render_svg(
                 f'transform="rotate(45 {px + 10:.1f} {py + 10:.1f})" fill="#7b3fa0" '
                 'stroke="#222"/>'
             )
+
+
+def _draw_start(c: _Canvas, plan: Plan) -> None:
     # Start and stations.
     sx, sy = c.xy(plan.start.pose.x_m, plan.start.pose.y_m)
     hd = plan.start.pose.heading_rad
@@ -209,6 +247,12 @@ def render_svg(
         f'{right[0]:.1f},{right[1]:.1f}" fill="#2e8b3e" stroke="#1b5e27"/>'
     )
     c.text(sx, sy + 22, "start", size=12, anchor="middle", fill="#1b5e27", weight="bold")
+
+
+def _draw_stations(
+    c: _Canvas, plan: Plan, result: CheckResult, ellipses: dict[str, Ellipse] | None
+) -> None:
+    """Each station, coloured by its predicted error, with its ellipse and its label."""
     placed: list[tuple[float, float]] = []
     # A stations-only plan (for `plan route`) has its stations at their coordinates.
     marks = [(g.item, g.after.x_m, g.after.y_m) for g in result.items] + [
@@ -240,8 +284,11 @@ def render_svg(
         placed.append((px, py + dy))
         c.text(px, py + dy, item.id, size=13, anchor="middle", weight="bold")
 
+
+def _draw_north_and_scale(c: _Canvas, everything: shapely.Geometry) -> tuple[float, float]:
+    """North arrow (top right) and scale bar (bottom left); where the bar ends."""
     # North arrow (top right) and scale bar (bottom left).
-    nx, ny = w - MARGIN_PX + 25, MARGIN_PX + 10
+    nx, ny = WIDTH_PX - MARGIN_PX + 25, MARGIN_PX + 10
     c.add(f'<path d="M{nx},{ny} l-9,26 l9,-7 l9,7 z" fill="#222"/>')
     c.text(nx, ny - 6, "N", size=15, anchor="middle", weight="bold")
     site_h_px = (everything.bounds[3] - everything.bounds[1]) * c.scale
@@ -256,6 +303,10 @@ def render_svg(
     c.text(bx, by + 24, "0", size=12, anchor="middle")
     c.text(bx + bar_px, by + 24, f"{bar_m:g} m", size=12, anchor="middle")
 
+    return bx + bar_px, by
+
+
+def _draw_title(c: _Canvas, plan: Plan, result: CheckResult, title: str | None) -> None:
     # Title, status and legend.
     errors = sum(1 for f in result.findings if f.severity == "error")
     warnings = sum(1 for f in result.findings if f.severity == "warning")
@@ -275,7 +326,10 @@ def render_svg(
             size=13,
             fill="#b0180c" if errors else "#333",
         )
-    lx, ly = bx + bar_px + 60, by
+
+
+def _draw_legend(c: _Canvas, plan: Plan, lx: float, y_px: float) -> None:
+    ly = y_px
     legend = [
         (
             '<rect width="18" height="12" fill="#9cc3e6" fill-opacity="0.6" stroke="#5b8fc7"/>',
@@ -299,14 +353,9 @@ def render_svg(
         )
     x = lx
     for symbol, label in legend:
-        if x + 150 > w:
+        if x + 150 > WIDTH_PX:
             x = lx
             ly += 22
         c.add(f'<g transform="translate({x:.1f},{ly - 2:.1f})">{symbol}</g>')
         c.text(x + 24, ly + 9, label, size=12)
         x += 34 + 7 * len(label)
-    body = "\n".join(c.parts)
-    return (
-        f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" '
-        f'viewBox="0 0 {w} {h}">\n<title>{escape(plan.name)}</title>\n{body}\n</svg>\n'
-    )
