@@ -227,7 +227,9 @@ def choose_landmarks(
         for subset in itertools.combinations(seen, size):
             cov = check_covariance(subset, x_m, y_m, heading_rad, params)
             sigma = position_sigma_m(cov)
-            if size not in best or sigma < best[size][0]:
+            # Equal sets (mirror images about the pose) differ only by rounding: the
+            # first in name order wins, whatever the last bit of the heading.
+            if size not in best or sigma < best[size][0] * (1.0 - 1e-9):
                 best[size] = (sigma, list(subset))
     overall = min(sigma for sigma, _ in best.values())
     for size in sorted(best):

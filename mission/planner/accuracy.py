@@ -24,9 +24,10 @@ from mission.plan.landmarks import (
     position_sigma_m,
     unfixed_axis,
 )
-from mission.plan.model import CheckItem, StationItem
+from mission.plan.model import CheckItem, Landmark, StationItem
 from mission.planner.planner import PlanningError
 from mission.predict import Prediction, predict_plan
+from vehicle.pose import Pose
 
 __all__ = ["AccuracyOutcome", "insert_checks"]
 
@@ -124,50 +125,71 @@ def insert_checks(
                 "or a mark within reach)"
             )
             continue
-        axis = unfixed_axis(chosen)
-        reach_m = P95_PER_SIGMA * position_sigma_m(
-            check_covariance(chosen, pose.x_m, pose.y_m, pose.heading_rad, sighting)
-        )
-        if axis is not None:
-            notes.append(
-                f"station {s.id}: the landmarks in sight ({', '.join(lm.id for lm in chosen)}) "
-                f"measure nothing across {axis}; a face at right angles or a mark would"
-            )
-        elif reach_m > goal:
-            notes.append(
-                f"station {s.id}: the landmarks in sight ({', '.join(lm.id for lm in chosen)}) "
-                f"fix it to about ±{reach_m * 1000:.1f} mm (p95), not ±{goal * 1000:g} mm: "
-                "add a mark nearer to it (within a few metres, in another direction)"
-            )
-        item = stations[s.id]
-        row = item.mark.line - 1
-        match = _STATION_LINE.match(lines[row]) if row < len(lines) else None
-        if match is None:
-            raise PlanningError(
-                f"station {s.id} (line {item.mark.line}) is not written as '- station: ...' "
-                "on a line of its own: write the route one item per line to insert checks"
-            )
+        note = _shortfall(s.id, chosen, pose, sighting, goal)
+        if note is not None:
+            notes.append(note)
         ids = [lm.id for lm in chosen]
-        names = ", ".join(ids)
-        comment = (
-            f"  # plan optimise --accuracy: predicted p95 {s.p95_error_m * 1000:.0f} mm "
-            f"> {goal * 1000:g} mm"
-        )
-        newline = "\r\n" if lines[row].endswith("\r\n") else "\n"
-        inserts.append(
-            (row, f"{match.group(1)}- check: {{landmarks: [{names}]}}{comment}{newline}")
-        )
+        inserts.append(_check_line(stations[s.id], lines, ids, s.p95_error_m, goal))
         added[s.id] = ids
     for row, text in sorted(inserts, reverse=True):
         lines.insert(row, text)
     text = "".join(lines)
+    new_plan, new_checked = _reload(text)
+    after = predict_plan(new_plan, new_checked, runs=runs, seed=seed) if added else before
+    return AccuracyOutcome(text, new_plan, new_checked, before, after, added, goal, notes)
+
+
+def _shortfall(
+    station_id: str, chosen: list[Landmark], pose: Pose, sighting: SightingParams, goal_m: float
+) -> str | None:
+    """What the chosen landmarks cannot do for the station, or None."""
+    axis = unfixed_axis(chosen)
+    names = ", ".join(lm.id for lm in chosen)
+    if axis is not None:
+        return (
+            f"station {station_id}: the landmarks in sight ({names}) "
+            f"measure nothing across {axis}; a face at right angles or a mark would"
+        )
+    reach_m = P95_PER_SIGMA * position_sigma_m(
+        check_covariance(chosen, pose.x_m, pose.y_m, pose.heading_rad, sighting)
+    )
+    if reach_m > goal_m:
+        return (
+            f"station {station_id}: the landmarks in sight ({names}) "
+            f"fix it to about ±{reach_m * 1000:.1f} mm (p95), not ±{goal_m * 1000:g} mm: "
+            "add a mark nearer to it (within a few metres, in another direction)"
+        )
+    return None
+
+
+def _check_line(
+    station: StationItem, lines: list[str], ids: list[str], p95_m: float, goal_m: float
+) -> tuple[int, str]:
+    """The check to insert before the station's line: its row and its text."""
+    row = station.mark.line - 1
+    match = _STATION_LINE.match(lines[row]) if row < len(lines) else None
+    if match is None:
+        raise PlanningError(
+            f"station {station.id} (line {station.mark.line}) is not written as "
+            "'- station: ...' on a line of its own: write the route one item per line to "
+            "insert checks"
+        )
+    comment = (
+        f"  # plan optimise --accuracy: predicted p95 {p95_m * 1000:.0f} mm > {goal_m * 1000:g} mm"
+    )
+    newline = "\r\n" if lines[row].endswith("\r\n") else "\n"
+    names = ", ".join(ids)
+    return row, f"{match.group(1)}- check: {{landmarks: [{names}]}}{comment}{newline}"
+
+
+def _reload(text: str) -> tuple[Plan, CheckResult]:
+    """The plan with its checks, loaded and checked again: it must still be valid."""
     loaded = parse_plan(text)
     if loaded.plan is None:
         shown = "; ".join(f.message for f in loaded.findings[:3])
         raise PlanningError(f"the plan with its checks does not load: {shown}")
-    new_checked = check_plan(loaded.plan, desk_accuracy=False)
-    if not new_checked.valid:
-        shown = "; ".join(f.message for f in new_checked.findings if f.severity == "error")
+    checked = check_plan(loaded.plan, desk_accuracy=False)
+    if not checked.valid:
+        shown = "; ".join(f.message for f in checked.findings if f.severity == "error")
         raise PlanningError(f"the plan with its checks fails the check: {shown}")
-    after = predict_plan(loaded.plan, new_checked, runs=runs, seed=seed) if added else before
-    return AccuracyOutcome(text, loaded.plan, new_checked, before, after, added, goal, notes)
+    return loaded.plan, checked
