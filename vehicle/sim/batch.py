@@ -475,93 +475,36 @@ class _Units:
         """Every unit carries out the move; the ones done first stand still meanwhile."""
         p = self.params
         n = self.n
-        r = p.geometry.track_distance_m
-        turn = isinstance(op, BatchTurn)
-        if isinstance(op, BatchLine):
-            u = np.array([math.cos(op.heading_rad), math.sin(op.heading_rad)])
-            distance = (op.end_xy[0] - self.ex) * u[0] + (op.end_xy[1] - self.ey) * u[1]
-            direction = np.where(distance >= 0.0, 1.0, -1.0)
-            start_x, start_y, start_th = self.ex.copy(), self.ey.copy(), wrap_angles(self.eth)
-            goal = np.abs(distance)
-        else:
-            direction = np.full(n, 1.0 if op.angle_rad >= 0 else -1.0)
-            goal = np.full(n, abs(op.angle_rad))
-            start_th = self.eth.copy()
-            radius = op.radius_m
-            along, cross = p.geometry.turn_displacement_m(radius, 1 if op.angle_rad >= 0 else -1)
-            curve_out, curve_last = np.zeros(n), np.zeros(n)
-            cp = p.curve
-            curve_limit = 4.0 * cp.cruise_rate_radps
+        move: _BatchLineMove | _BatchTurnMove = (
+            _BatchLineMove(self, op) if isinstance(op, BatchLine) else _BatchTurnMove(self, op)
+        )
+        turn = isinstance(move, _BatchTurnMove)
         # Phases: 0 waiting for the gyro bias (turns), 1 driving, 2 stopping, 3 done.
         ready = self.win_count >= p.gyro.bias_min_samples
         phase = np.where(ready, 1, 0) if turn else np.ones(n, dtype=int)
         elapsed = np.zeros(n)
         still_s = np.zeros(n)
         pi = [np.zeros(n) for _ in range(4)]
-        order_l, order_r = np.zeros(n), np.zeros(n)
         for _ in range(MAX_STEPS_PER_MOVE):
             if (phase == 3).all():
                 return
             dt = self.periods()
             self.advance(dt)
-            driving = phase == 1
-            dl, dr, rate = self.sense(dt, driving, phase == 3)
+            dl, dr, rate = self.sense(dt, phase == 1, phase == 3)
             in_curve = (phase > 0) & (phase < 3) if turn else np.zeros(n, dtype=bool)
-            if turn:
-                self.update_curve(rate, dt, start_th, along, cross, in_curve)
+            if isinstance(move, _BatchTurnMove):
+                self.update_curve(rate, dt, move.start_th, move.along, move.cross, in_curve)
             self.update_linear(dl, dr, ~in_curve)
             elapsed = elapsed + dt
-            if turn:
+            if isinstance(move, _BatchTurnMove):
                 # The bias wait ends once enough samples were taken at rest.
                 go = (phase == 0) & (self.win_count >= p.gyro.bias_min_samples)
-                start_th = np.where(go, self.eth, start_th)
+                move.start_th = np.where(go, self.eth, move.start_th)
                 elapsed = np.where(go, 0.0, elapsed)
                 phase = np.where(go, 1, phase)
-                driving = phase == 1
-                remaining = goal - direction * (self.eth - start_th)
-                speed = _profile_speed(
-                    elapsed,
-                    remaining,
-                    cp.cruise_rate_radps,
-                    cp.ramp_time_s,
-                    cp.closing_rate_radps,
-                    cp.closing_angle_rad,
-                )
-                stop = driving & (remaining <= 0.5 * np.abs(rate) * dt)
-                omega_order = direction * speed
-                error = omega_order - rate
-                out = np.clip(
-                    curve_out + cp.gains.kp * (error - curve_last) + cp.gains.ki_per_s * dt * error,
-                    -curve_limit,
-                    curve_limit,
-                )
-                act = driving & ~stop
-                curve_out = np.where(act, out, curve_out)
-                curve_last = np.where(act, error, curve_last)
-                v = radius * np.abs(out)  # eq. (5)
-                new_l, new_r = v - 0.5 * r * out, v + 0.5 * r * out
-            else:
-                travelled = (self.ex - start_x) * u[0] + (self.ey - start_y) * u[1]
-                remaining = goal - direction * travelled
-                lp = p.linear
-                speed = _profile_speed(
-                    elapsed,
-                    remaining,
-                    lp.cruise_speed_mps,
-                    lp.ramp_time_s,
-                    lp.creep_speed_mps,
-                    lp.creep_distance_m,
-                )
-                measured = 0.5 * (self.odo_l + self.odo_r)
-                stop = driving & (remaining <= 0.5 * np.abs(measured) * dt)
-                omega_est = (self.odo_r - self.odo_l) / r  # eq. (3)
-                hold = lp.k_omega * (0.0 - omega_est) + lp.k_heading_per_s * wrap_angles(
-                    start_th - self.eth
-                )  # eq. (8)
-                hold = np.clip(hold, -lp.max_omega_radps, lp.max_omega_radps)
-                new_l = direction * speed - 0.5 * r * hold  # eq. (4)
-                new_r = direction * speed + 0.5 * r * hold
-                act = driving & ~stop
+            driving = phase == 1
+            new_l, new_r, stop = move.orders(self, elapsed, driving, rate, dt)
+            act = driving & ~stop
             order_l = np.where(act, new_l, 0.0)
             order_r = np.where(act, new_r, 0.0)
             # Stopping: orders zero and the regulators reset; done once still long enough.
@@ -654,3 +597,101 @@ def simulate_batch(
         else:
             u.run_move(op)
     return BatchResult(truth, estimate, u.steps * units, units)
+
+
+class _BatchLineMove:
+    """A line for every unit: eq. (8) holding the heading, eq. (4) to the tracks."""
+
+    def __init__(self, units: _Units, op: BatchLine) -> None:
+        self.u = np.array([math.cos(op.heading_rad), math.sin(op.heading_rad)])
+        distance = (op.end_xy[0] - units.ex) * self.u[0] + (op.end_xy[1] - units.ey) * self.u[1]
+        self.direction = np.where(distance >= 0.0, 1.0, -1.0)
+        self.start_x, self.start_y = units.ex.copy(), units.ey.copy()
+        self.start_th = wrap_angles(units.eth)
+        self.goal = np.abs(distance)
+
+    def orders(
+        self,
+        units: _Units,
+        elapsed: np.ndarray,
+        driving: np.ndarray,
+        rate: np.ndarray,
+        dt: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The tracks' orders and which units stop now."""
+        p = units.params
+        r = p.geometry.track_distance_m
+        travelled = (units.ex - self.start_x) * self.u[0] + (units.ey - self.start_y) * self.u[1]
+        remaining = self.goal - self.direction * travelled
+        lp = p.linear
+        speed = _profile_speed(
+            elapsed,
+            remaining,
+            lp.cruise_speed_mps,
+            lp.ramp_time_s,
+            lp.creep_speed_mps,
+            lp.creep_distance_m,
+        )
+        measured = 0.5 * (units.odo_l + units.odo_r)
+        stop = driving & (remaining <= 0.5 * np.abs(measured) * dt)
+        omega_est = (units.odo_r - units.odo_l) / r  # eq. (3)
+        hold = lp.k_omega * (0.0 - omega_est) + lp.k_heading_per_s * wrap_angles(
+            self.start_th - units.eth
+        )  # eq. (8)
+        hold = np.clip(hold, -lp.max_omega_radps, lp.max_omega_radps)
+        new_l = self.direction * speed - 0.5 * r * hold  # eq. (4)
+        new_r = self.direction * speed + 0.5 * r * hold
+        return new_l, new_r, stop
+
+
+class _BatchTurnMove:
+    """A 90° curve for every unit: the rate regulator on the gyro (eq. 12-13), eq. (5)
+    to the tracks."""
+
+    def __init__(self, units: _Units, op: BatchTurn) -> None:
+        n = units.n
+        p = units.params
+        side = 1 if op.angle_rad >= 0 else -1
+        self.direction = np.full(n, float(side))
+        self.goal = np.full(n, abs(op.angle_rad))
+        self.start_th = units.eth.copy()
+        self.radius = op.radius_m
+        self.along, self.cross = p.geometry.turn_displacement_m(op.radius_m, side)
+        self.curve_out, self.curve_last = np.zeros(n), np.zeros(n)
+        self.curve_limit = 4.0 * p.curve.cruise_rate_radps
+
+    def orders(
+        self,
+        units: _Units,
+        elapsed: np.ndarray,
+        driving: np.ndarray,
+        rate: np.ndarray,
+        dt: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The tracks' orders and which units stop now."""
+        p = units.params
+        cp = p.curve
+        r = p.geometry.track_distance_m
+        remaining = self.goal - self.direction * (units.eth - self.start_th)
+        speed = _profile_speed(
+            elapsed,
+            remaining,
+            cp.cruise_rate_radps,
+            cp.ramp_time_s,
+            cp.closing_rate_radps,
+            cp.closing_angle_rad,
+        )
+        stop = driving & (remaining <= 0.5 * np.abs(rate) * dt)
+        error = self.direction * speed - rate
+        out = np.clip(
+            self.curve_out
+            + cp.gains.kp * (error - self.curve_last)
+            + cp.gains.ki_per_s * dt * error,
+            -self.curve_limit,
+            self.curve_limit,
+        )
+        act = driving & ~stop
+        self.curve_out = np.where(act, out, self.curve_out)
+        self.curve_last = np.where(act, error, self.curve_last)
+        v = self.radius * np.abs(out)  # eq. (5)
+        return v - 0.5 * r * out, v + 0.5 * r * out, stop
