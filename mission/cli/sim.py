@@ -15,12 +15,14 @@ from rich.table import Table
 
 from mission.cli.common import err as _err
 from mission.cli.common import fail
+from mission.odometry_log import LapLogs
 from vehicle import Controller, LegsDown, LegsUp, Line, Pose, Turn
 from vehicle.commands import Command
 from vehicle.sim import IdealVehicle, ideal_params, run_commands
 from vehicle.sim.experiments import (
     PAPER_RESULTS,
     ExperimentSummary,
+    UmbmarkResult,
     child_seed,
     paper_table,
     umbmark,
@@ -240,7 +242,6 @@ def umbmark_command(
 ) -> None:
     """Borenstein & Feng's UMBmark: five 4 m squares each way; systematic errors and corrections."""
     from mission.cli.common import read_calibration as load_calibration
-    from mission.odometry_log import LapLogs
     from mission.vehicles import CONTROLLERS, controller_params
 
     if not (math.isfinite(side) and side > 0):
@@ -264,20 +265,45 @@ def umbmark_command(
     except ValueError as exc:
         raise fail(f"{exc}") from None
     if out is not None:
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-            for k, log in sorted(laps_logs.logs.items()):
-                lap = out / f"lap{k + 1:03d}-{'cw' if k < laps else 'ccw'}"
-                lap.mkdir(exist_ok=True)
-                log.write(lap / "odometry.npz")
-        except OSError as exc:
-            raise fail(f"cannot write the laps into {out}: {exc.strerror or exc}") from None
-    data = {
+        _write_laps(out, laps_logs, laps)
+    unit_seed = seed if unit is None else unit
+    if as_json:
+        typer.echo(json.dumps(_umbmark_json(r, seed, unit_seed, side, systematic, calibration)))
+        return
+    title = (
+        f"UMBmark, {side:g} m square, unit {unit_seed}, seed {seed}"
+        + (", systematic errors only" if systematic else "")
+        + (", calibrated" if calibration is not None else "")
+    )
+    _print_umbmark(r, title)
+
+
+def _write_laps(out: Path, logs: LapLogs, laps: int) -> None:
+    """Each lap's odometry log in a directory of its own, for trackpilot calibrate."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for k, log in sorted(logs.logs.items()):
+            lap = out / f"lap{k + 1:03d}-{'cw' if k < laps else 'ccw'}"
+            lap.mkdir(exist_ok=True)
+            log.write(lap / "odometry.npz")
+    except OSError as exc:
+        raise fail(f"cannot write the laps into {out}: {exc.strerror or exc}") from None
+
+
+def _umbmark_json(
+    r: UmbmarkResult,
+    seed: int,
+    unit_seed: int,
+    side_m: float,
+    systematic: bool,
+    calibration: Path | None,
+) -> dict[str, object]:
+    return {
         "seed": seed,
-        "unit": seed if unit is None else unit,
+        "unit": unit_seed,
         "systematic": systematic,
         "calibrated": calibration is not None,
-        "side_m": side,
+        "side_m": side_m,
         "cw_errors_m": [[round(x, 5), round(y, 5)] for x, y in r.cw_errors],
         "ccw_errors_m": [[round(x, 5), round(y, 5)] for x, y in r.ccw_errors],
         "cw_centroid_m": [round(v, 5) for v in r.cw_centroid],
@@ -290,18 +316,11 @@ def umbmark_command(
         "left_diameter_correction": round(r.left_diameter_correction, 6),
         "right_diameter_correction": round(r.right_diameter_correction, 6),
     }
-    if as_json:
-        typer.echo(json.dumps(data))
-        return
+
+
+def _print_umbmark(r: UmbmarkResult, title: str) -> None:
     console = Console()
-    table = Table(
-        "direction",
-        "return errors (x, y) mm",
-        "centroid mm",
-        title=f"UMBmark, {side:g} m square, unit {seed if unit is None else unit}, seed {seed}"
-        + (", systematic errors only" if systematic else "")
-        + (", calibrated" if calibration is not None else ""),
-    )
+    table = Table("direction", "return errors (x, y) mm", "centroid mm", title=title)
     for name, errs, cg in (
         ("clockwise", r.cw_errors, r.cw_centroid),
         ("counter-clockwise", r.ccw_errors, r.ccw_centroid),

@@ -151,27 +151,18 @@ def search_leg(
                     first_reach[h][new] = k
                     reached[h] |= new
         if k > 0:
-            legs: list[Leg] = []
-            for h in goal_headings:
-                if not reached[h][goal]:
-                    continue
-                for leg in _walk_back(masks, first_reach, first_arrival, start_xy, h0, goal, h, k):
-                    snapped = leg.snapped(field, goal_xy)
-                    if snapped is not None and not any(
-                        s.turns == snapped.turns and np.allclose(s.lengths_m, snapped.lengths_m)
-                        for s in legs
-                    ):
-                        legs.append(snapped)
-            if legs:
-                return legs
+            legs = [
+                leg
+                for h in goal_headings
+                if reached[h][goal]
+                for leg in _walk_back(masks, first_reach, first_arrival, start_xy, h0, goal, h, k)
+            ]
+            snapped = _distinct_snapped(legs, field, goal_xy)
+            if snapped:
+                return snapped
         if not grew and k > 0:
             break
-        turned = np.zeros_like(arrivals)
-        for h in range(4):
-            for d in (1, -1):
-                m = reached[h] & masks.turn_free[(h, d)]
-                if m.any():
-                    turned[(h + d) % 4] |= _shift(m, *masks.turn_cells[(h, d)])
+        turned = _turned(masks, reached)
         for h in range(4):
             turned[h] &= masks.line_free[h % 2]
             new = turned[h] & ~arrivals[h]
@@ -196,6 +187,29 @@ class _Partial:
     turns: tuple[int, ...]
     points: tuple[tuple[tuple[int, int], tuple[int, int]], ...]  # (arrival, turn start)
     cost: float
+
+
+def _distinct_snapped(legs: list[Leg], field: SiteField, goal_xy: tuple[float, float]) -> list[Leg]:
+    """The legs snapped to the goal exactly, each shape of leg once."""
+    out: list[Leg] = []
+    for leg in legs:
+        snapped = leg.snapped(field, goal_xy)
+        if snapped is not None and not any(
+            s.turns == snapped.turns and np.allclose(s.lengths_m, snapped.lengths_m) for s in out
+        ):
+            out.append(snapped)
+    return out
+
+
+def _turned(masks: Masks, reached: np.ndarray) -> np.ndarray:
+    """Where a 90° turn from anywhere reached so far ends, per heading."""
+    turned = np.zeros_like(reached)
+    for h in range(4):
+        for d in (1, -1):
+            m = reached[h] & masks.turn_free[(h, d)]
+            if m.any():
+                turned[(h + d) % 4] |= _shift(m, *masks.turn_cells[(h, d)])
+    return turned
 
 
 def _walk_back(
