@@ -30,7 +30,9 @@ from mission.robot import RobotLink, SightingFailed, WorkOrder
 from mission.runfiles import RunDir
 from vehicle import LegsUp, Line, SetPose, Turn
 from vehicle.commands import Command, Fix
+from vehicle.legs import LegPosition
 from vehicle.pose import Pose, wrap_angle
+from vehicle.status import State
 
 __all__ = ["Executor", "MissionReport", "StationResult", "StopCause"]
 
@@ -193,7 +195,7 @@ class Executor:
                 "stations": {k: v.to_json() for k, v in results.items()},
                 "estimated": [status.x_m, status.y_m, status.heading_rad],
                 "truth": None if truth is None else [truth.x_m, truth.y_m, truth.heading_rad],
-                "legs": status.legs,
+                "legs": status.legs.value,
                 "elapsed_s": status.time_s - started_s,
             }
         )
@@ -301,15 +303,15 @@ class Executor:
     def _reread_legs(self, index: int) -> Outcome | None:
         """On resume, read the legs before anything moves; raise them if a move is next."""
         status = self.link.status()
-        self._log("legs_reread", legs=status.legs, state=status.state)
-        if status.state in ("estopped", "fault"):
+        self._log("legs_reread", legs=status.legs.value, state=status.state.value)
+        if status.state in (State.ESTOPPED, State.FAULT):
             return Outcome(
-                "estop" if status.state == "estopped" else "fault",
-                f"the vehicle is {status.state}: reset it before resuming",
+                "estop" if status.state is State.ESTOPPED else "fault",
+                f"the vehicle is {status.state.value}: reset it before resuming",
                 status,
             )
         next_kind = self.steps[index].kind if index < len(self.steps) else None
-        if status.legs != "up" and next_kind in ("line", "turn", "set_pose"):
+        if status.legs is not LegPosition.UP and next_kind in ("line", "turn", "set_pose"):
             outcome = self.link.execute(LegsUp())
             self._log("legs_raised_on_resume", outcome=outcome.kind)
             return None if outcome.kind == "done" else outcome
@@ -321,10 +323,11 @@ class Executor:
         result = results.setdefault(station.id, StationResult(station.id))
         result.planned = (step.pose_after.x_m, step.pose_after.y_m)
         status = self.link.status()
-        if status.legs != "down":
+        if status.legs is not LegPosition.DOWN:
             return Outcome(
                 "fault",
-                f"station {station.id}: legs are {status.legs}, not down: the robot may not work",
+                f"station {station.id}: legs are {status.legs.value}, not down: "
+                "the robot may not work",
                 status,
             )
         if self.robot.finished(station.id):
@@ -365,10 +368,10 @@ class Executor:
             if self.should_stop():
                 return Outcome("stopped", "stopped by the operator during work", self.link.status())
             status = self.link.wait(min(1.0, max(0.05, station.duration_s / 20)))
-            if status.state in ("estopped", "fault"):
+            if status.state in (State.ESTOPPED, State.FAULT):
                 return Outcome(
-                    "estop" if status.state == "estopped" else "fault",
-                    f"vehicle {status.state} during work",
+                    "estop" if status.state is State.ESTOPPED else "fault",
+                    f"vehicle {status.state.value} during work",
                     status,
                 )
 

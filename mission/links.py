@@ -7,7 +7,6 @@ the controller's internals.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple, Protocol
@@ -16,7 +15,7 @@ import numpy as np
 
 from vehicle import Controller, EStop, Reset, Stop
 from vehicle.commands import Command
-from vehicle.pose import Pose
+from vehicle.protocol import VehicleStatus
 from vehicle.runtime import Runtime, SimClock
 from vehicle.sim.model import PhysicalVehicle
 from vehicle.status import Event, EventKind, State, Status
@@ -29,7 +28,6 @@ __all__ = [
     "OutcomeKind",
     "StepSample",
     "VehicleLink",
-    "status_from_controller",
 ]
 
 OutcomeKind = Literal["done", "refused", "estop", "fault", "stopped", "link_lost"]
@@ -64,55 +62,8 @@ class LinkLost(Exception):
     """The vehicle does not answer."""
 
 
-@dataclass(frozen=True, slots=True)
-class LinkStatus:
-    """The vehicle's status as the operator side sees it."""
-
-    state: str
-    x_m: float
-    y_m: float
-    heading_rad: float
-    legs: str
-    left_speed_mps: float = 0.0
-    right_speed_mps: float = 0.0
-    faults: tuple[str, ...] = ()
-    time_s: float = 0.0
-    truth: Pose | None = None  # the simulator's truth, when the vehicle is simulated
-
-    def to_json(self) -> dict[str, object]:
-        out: dict[str, object] = {
-            "state": self.state,
-            "x_m": self.x_m,
-            "y_m": self.y_m,
-            "heading_deg": math.degrees(self.heading_rad),
-            "legs": self.legs,
-            "left_speed_mps": self.left_speed_mps,
-            "right_speed_mps": self.right_speed_mps,
-            "faults": list(self.faults),
-            "time_s": self.time_s,
-        }
-        if self.truth is not None:
-            out["truth"] = {
-                "x_m": self.truth.x_m,
-                "y_m": self.truth.y_m,
-                "heading_deg": math.degrees(self.truth.heading_rad),
-            }
-        return out
-
-
-def status_from_controller(status: Status, time_s: float, truth: Pose | None = None) -> LinkStatus:
-    return LinkStatus(
-        state=status.state.value,
-        x_m=status.pose.x_m,
-        y_m=status.pose.y_m,
-        heading_rad=status.pose.heading_rad,
-        legs=status.legs.value,
-        left_speed_mps=status.left_speed_mps,
-        right_speed_mps=status.right_speed_mps,
-        faults=tuple(f.value for f in status.faults),
-        time_s=time_s,
-        truth=truth,
-    )
+# The vehicle's status as the operator side sees it: one type on both sides of the link.
+LinkStatus = VehicleStatus
 
 
 @dataclass(frozen=True, slots=True)
@@ -265,7 +216,7 @@ class InProcessLink:
     def status(self) -> LinkStatus:
         status = self.runtime.status
         assert status is not None
-        return status_from_controller(status, self.time_s, self.vehicle.truth)
+        return VehicleStatus.of(status, self.time_s, self.vehicle.truth)
 
     def execute(
         self,

@@ -17,7 +17,13 @@ from typing import Any
 from mission.links import LinkStatus, Outcome, Progress, SampleObserver, StepSample
 from vehicle.commands import Command, EStop, Stop
 from vehicle.pose import Pose
-from vehicle.protocol import MAX_LINE_BYTES, encode_command, encode_line
+from vehicle.protocol import (
+    MAX_LINE_BYTES,
+    ProtocolError,
+    decode_status,
+    encode_command,
+    encode_line,
+)
 
 __all__ = ["TcpLink", "parse_address"]
 
@@ -49,7 +55,7 @@ class TcpLink:
         self._sock = sock
         self._events: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
         self._replies: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
-        self._status: dict[str, Any] = {}
+        self._status: LinkStatus | None = None  # the latest status message, decoded
         self._last_heard = time.monotonic()
         self._send_lock = threading.Lock()
         self._next_id = 0
@@ -87,8 +93,11 @@ class TcpLink:
         link._beater.start()
         link._send({"type": "status"})
         deadline = time.monotonic() + timeout_s
-        while not link._status and time.monotonic() < deadline:
+        while link._status is None and time.monotonic() < deadline:
             time.sleep(0.01)
+        if link._status is None:
+            link.close()
+            raise ValueError("the vehicle sent no status: is its controller running?")
         return link
 
     # --- plumbing --------------------------------------------------------------
@@ -122,9 +131,10 @@ class TcpLink:
                 self._last_heard = time.monotonic()
                 kind = message.get("type")
                 if kind == "status":
-                    self._status = message
-                    if self._observers and "x_m" in message:
-                        sample = self._sample(self.status())
+                    # A status without a pose (the vehicle not yet stepped) is skipped.
+                    with contextlib.suppress(ProtocolError):
+                        self._status = status = decode_status(message)
+                        sample = self._sample(status)
                         for observer in self._observers:
                             observer(sample)
                 elif kind == "event":
@@ -167,20 +177,9 @@ class TcpLink:
     # --- VehicleLink -------------------------------------------------------------
 
     def status(self) -> LinkStatus:
-        s = self._status
-        truth = s.get("truth")
-        return LinkStatus(
-            state=str(s.get("state", "unknown")),
-            x_m=float(s.get("x_m", math.nan)),
-            y_m=float(s.get("y_m", math.nan)),
-            heading_rad=float(s.get("heading_rad", math.nan)),
-            legs=str(s.get("legs", "unknown")),
-            left_speed_mps=float(s.get("left_speed_mps", 0.0)),
-            right_speed_mps=float(s.get("right_speed_mps", 0.0)),
-            faults=tuple(s.get("faults", ())),
-            time_s=float(s.get("time_s", 0.0)),
-            truth=None if not truth else Pose(truth["x_m"], truth["y_m"], truth["heading_rad"]),
-        )
+        status = self._status
+        assert status is not None  # connect() waits for the first one
+        return status
 
     def execute(
         self,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from typing import Any
 
 from vehicle.commands import (
@@ -19,14 +20,17 @@ from vehicle.commands import (
     Turn,
 )
 from vehicle.fusion import FaceSighting, MarkSighting, Measurement, PositionFix
+from vehicle.legs import LegPosition
 from vehicle.pose import Pose
-from vehicle.status import Status
+from vehicle.status import Fault, State, Status
 
 __all__ = [
     "MAX_LINE_BYTES",
     "PROTOCOL_VERSION",
     "ProtocolError",
+    "VehicleStatus",
     "decode_command",
+    "decode_status",
     "encode_command",
     "encode_line",
     "encode_status",
@@ -123,11 +127,7 @@ def decode_command(data: object) -> Command:
         ref = data.get("reference")
         if ref is None:
             return Line(d)
-        if not isinstance(ref, dict):
-            raise ProtocolError("'reference' must be an object with x_m, y_m, heading_rad")
-        x, y, h = (_number(ref, k) for k in ("x_m", "y_m", "heading_rad"))
-        assert x is not None and y is not None and h is not None
-        return Line(d, Pose(x, y, h))
+        return Line(d, _pose(ref, "reference"))
     if kind == "fix":
         items = data.get("measurements")
         if not isinstance(items, list) or not items:
@@ -140,9 +140,7 @@ def decode_command(data: object) -> Command:
         assert a is not None
         return Turn(a, _number(data, "radius_m", optional=True))
     if kind == "set_pose":
-        x, y, h = (_number(data, k) for k in ("x_m", "y_m", "heading_rad"))
-        assert x is not None and y is not None and h is not None
-        return SetPose(Pose(x, y, h))
+        return SetPose(_pose(data, "command"))
     simple: dict[str, Command] = {
         "legs_down": LegsDown(),
         "legs_up": LegsUp(),
@@ -155,16 +153,114 @@ def decode_command(data: object) -> Command:
     raise ProtocolError(f"unknown command kind {kind!r}")
 
 
-def encode_status(status: Status, time_s: float) -> dict[str, Any]:
-    return {
+@dataclass(frozen=True, slots=True)
+class VehicleStatus:
+    """The vehicle's status as it crosses the link: what the operator side sees."""
+
+    state: State
+    x_m: float
+    y_m: float
+    heading_rad: float
+    legs: LegPosition
+    left_speed_mps: float = 0.0
+    right_speed_mps: float = 0.0
+    faults: tuple[Fault, ...] = ()
+    time_s: float = 0.0
+    truth: Pose | None = None  # the simulator's truth, when the vehicle is simulated
+
+    @property
+    def pose(self) -> Pose:
+        return Pose(self.x_m, self.y_m, self.heading_rad)
+
+    @staticmethod
+    def of(status: Status, time_s: float, truth: Pose | None = None) -> VehicleStatus:
+        """The controller's status at ``time_s`` (and the simulator's truth)."""
+        pose = status.pose
+        return VehicleStatus(
+            state=status.state,
+            x_m=pose.x_m,
+            y_m=pose.y_m,
+            heading_rad=pose.heading_rad,
+            legs=status.legs,
+            left_speed_mps=status.left_speed_mps,
+            right_speed_mps=status.right_speed_mps,
+            faults=status.faults,
+            time_s=time_s,
+            truth=truth,
+        )
+
+    def to_json(self) -> dict[str, object]:
+        """For people and scripts (``vehicle status --json``): headings in degrees."""
+        out: dict[str, object] = {
+            "state": self.state.value,
+            "x_m": self.x_m,
+            "y_m": self.y_m,
+            "heading_deg": math.degrees(self.heading_rad),
+            "legs": self.legs.value,
+            "left_speed_mps": self.left_speed_mps,
+            "right_speed_mps": self.right_speed_mps,
+            "faults": [f.value for f in self.faults],
+            "time_s": self.time_s,
+        }
+        if self.truth is not None:
+            out["truth"] = {
+                "x_m": self.truth.x_m,
+                "y_m": self.truth.y_m,
+                "heading_deg": math.degrees(self.truth.heading_rad),
+            }
+        return out
+
+
+def encode_status(status: VehicleStatus, command: Command | None = None) -> dict[str, Any]:
+    """A status message's fields (docs/protocol.md); ``decode_status`` reads them back."""
+    body: dict[str, Any] = {
         "state": status.state.value,
-        "x_m": status.pose.x_m,
-        "y_m": status.pose.y_m,
-        "heading_rad": status.pose.heading_rad,
+        "x_m": status.x_m,
+        "y_m": status.y_m,
+        "heading_rad": status.heading_rad,
         "legs": status.legs.value,
         "left_speed_mps": status.left_speed_mps,
         "right_speed_mps": status.right_speed_mps,
         "faults": [f.value for f in status.faults],
-        "command": None if status.command is None else encode_command(status.command),
-        "time_s": time_s,
+        "command": None if command is None else encode_command(command),
+        "time_s": status.time_s,
     }
+    if status.truth is not None:
+        t = status.truth
+        body["truth"] = {"x_m": t.x_m, "y_m": t.y_m, "heading_rad": t.heading_rad}
+    return body
+
+
+def decode_status(message: dict[str, Any]) -> VehicleStatus:
+    """A status message read back; :class:`ProtocolError` saying what is wrong."""
+    try:
+        state = State(message.get("state"))
+        legs = LegPosition(message.get("legs"))
+        faults = tuple(Fault(f) for f in message.get("faults") or ())
+    except (ValueError, TypeError) as exc:
+        raise ProtocolError(f"not a status: {exc}") from None
+    x, y, h, t = (_number(message, k) for k in ("x_m", "y_m", "heading_rad", "time_s"))
+    left, right = (_number(message, k) for k in ("left_speed_mps", "right_speed_mps"))
+    assert x is not None and y is not None and h is not None and t is not None
+    assert left is not None and right is not None
+    truth = message.get("truth")
+    return VehicleStatus(
+        state=state,
+        x_m=x,
+        y_m=y,
+        heading_rad=h,
+        legs=legs,
+        left_speed_mps=left,
+        right_speed_mps=right,
+        faults=faults,
+        time_s=t,
+        truth=None if truth is None else _pose(truth, "truth"),
+    )
+
+
+def _pose(data: object, what: str) -> Pose:
+    if not isinstance(data, dict):
+        raise ProtocolError(f"'{what}' must be an object with x_m, y_m, heading_rad")
+    x, y, h = (_number(data, k) for k in ("x_m", "y_m", "heading_rad"))
+    assert x is not None and y is not None and h is not None
+    return Pose(x, y, h)

@@ -33,10 +33,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from vehicle.commands import EStop, Reset, Stop
+from vehicle.pose import Pose
 from vehicle.protocol import (
     MAX_LINE_BYTES,
     PROTOCOL_VERSION,
     ProtocolError,
+    VehicleStatus,
     decode_command,
     encode_command,
     encode_line,
@@ -97,7 +99,7 @@ class VehicleServer:
         self,
         runtime: Runtime,
         config: ServerConfig,
-        truth: Callable[[], dict[str, float]] | None = None,
+        truth: Callable[[], Pose] | None = None,
         place: Callable[[float, float, float], None] | None = None,
     ) -> None:
         """``truth`` and ``place`` exist only for a simulated vehicle."""
@@ -325,9 +327,9 @@ class VehicleServer:
         status = self.runtime.status
         body: dict[str, Any] = {"type": "status"}
         if status is not None:
-            body.update(encode_status(status, self.runtime.time_s))
-        if self._truth is not None:
-            body["truth"] = self._truth()
+            truth = self._truth() if self._truth is not None else None
+            report = VehicleStatus.of(status, self.runtime.time_s, truth)
+            body.update(encode_status(report, status.command))
         return body
 
     def _broadcast(self, message: dict[str, Any]) -> None:

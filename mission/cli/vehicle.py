@@ -98,16 +98,12 @@ def serve(
         periods=vehicle.periods(),
     )
 
-    def truth() -> dict[str, float]:
-        t = vehicle.truth
-        return {"x_m": t.x_m, "y_m": t.y_m, "heading_rad": t.heading_rad}
-
     def place(x_m: float, y_m: float, heading_rad: float) -> None:
         vehicle.place(Pose(x_m, y_m, heading_rad), legs_down=False)
 
     try:
         config = ServerConfig(bind=bind, port=port, secret=_secret(secret_file))
-        server = VehicleServer(runtime, config, truth=truth, place=place)
+        server = VehicleServer(runtime, config, truth=lambda: vehicle.truth, place=place)
     except (ValueError, OSError) as exc:
         raise fail(f"cannot serve on {bind}:{port}: {exc}") from None
     runtime.start()
@@ -154,9 +150,9 @@ def status(
         typer.echo(json.dumps(s.to_json()))
         return
     _out.print(
-        f"{s.state}: ({s.x_m:.3f} m, {s.y_m:.3f} m, {math.degrees(s.heading_rad):.1f}°), "
-        f"tracks {s.left_speed_mps:+.3f} / {s.right_speed_mps:+.3f} m/s, legs {s.legs}"
-        + (f", faults: {'; '.join(s.faults)}" if s.faults else ""),
+        f"{s.state.value}: ({s.x_m:.3f} m, {s.y_m:.3f} m, {math.degrees(s.heading_rad):.1f}°), "
+        f"tracks {s.left_speed_mps:+.3f} / {s.right_speed_mps:+.3f} m/s, legs {s.legs.value}"
+        + (f", faults: {'; '.join(f.value for f in s.faults)}" if s.faults else ""),
         markup=False,
     )
 

@@ -21,6 +21,8 @@ from mission.plan import check_plan, compile_plan, load_plan
 from mission.robot import SimulatedRobot
 from mission.runfiles import RunDir, plan_hash, read_log
 from mission.vehicles import open_simulated
+from vehicle.legs import LegPosition
+from vehicle.status import State
 
 ROOT = Path(__file__).parents[2]
 SMALL = ROOT / "tests" / "plans" / "small-room.yaml"
@@ -146,7 +148,7 @@ def test_estop_at_a_random_moment_then_reset_and_resume(tmp_path_factory, at_tic
         assert ticks["n"] < at_tick
         return
     assert first.cause is StopCause.VEHICLE and "estop" in first.reason
-    assert link.status().state == "estopped"
+    assert link.status().state is State.ESTOPPED
     # Nothing moves while latched; the operator closes the circuit and resets.
     assert link.reset() is not None  # refused: the circuit is still open
     link.vehicle.estop_closed = True
@@ -201,7 +203,7 @@ def test_kill_during_work_redoes_only_unfinished_work(tmp_path):
     checkpoint = run.read_checkpoint()
     assert checkpoint["next_step"] == work_b and checkpoint["legs"] == "down"
     resumed, relink = executor(SMALL, run, checkpoint=checkpoint, resumes=1)
-    assert relink.status().legs == "down"  # the legs were re-read, still down
+    assert relink.status().legs is LegPosition.DOWN  # the legs were re-read, still down
     report = resumed.run_mission(checkpoint)
     assert report.completed
     assert sorted(robot_done(run)) == ["A", "B", "C"]

@@ -21,6 +21,7 @@ from vehicle.runtime import MonotonicClock, Runtime
 from vehicle.server import ServerConfig, VehicleServer, is_loopback
 from vehicle.sim.model import PhysicalVehicle
 from vehicle.sim.profile import paper_profile
+from vehicle.status import State
 
 SECRET = b"correct horse battery staple"
 
@@ -39,11 +40,7 @@ def served(request):
     server = VehicleServer(
         runtime,
         ServerConfig(port=0, secret=secret, heartbeat_timeout_s=0.5),
-        truth=lambda: {
-            "x_m": vehicle.truth.x_m,
-            "y_m": vehicle.truth.y_m,
-            "heading_rad": vehicle.truth.heading_rad,
-        },
+        truth=lambda: vehicle.truth,
         place=lambda x, y, h: vehicle.place(Pose(x, y, h), legs_down=False),
     )
     runtime.start()
@@ -229,10 +226,10 @@ def test_estop_over_the_link_and_reset(served):
     link = TcpLink.connect("127.0.0.1", server.port)
     try:
         link.estop()
-        assert link.status().state == "estopped"
+        assert link.status().state is State.ESTOPPED
         assert link.execute(Turn(math.pi / 2)).kind == "refused"
         assert link.reset() is None
-        assert link.status().state == "idle"
+        assert link.status().state is State.IDLE
     finally:
         link.close()
 
