@@ -7,6 +7,7 @@ the controller's internals.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple, Protocol
@@ -79,6 +80,87 @@ class Outcome:
 Progress = Callable[[LinkStatus], None]
 
 
+@dataclass(frozen=True, slots=True)
+class LinkEvent:
+    """An event of the vehicle's, as a link hands it to the follow loop."""
+
+    kind: EventKind
+    detail: str
+    ours: bool  # it is about the command being followed
+
+
+class Followable(Protocol):
+    """What a link supplies to :func:`follow`: how to submit, and how to get what
+    happened next; the rules of following are the same for every link."""
+
+    def status(self) -> LinkStatus: ...
+
+    def _submit(self, command: Command) -> str | None:
+        """Send the command; why it was refused, or None when it was taken."""
+        ...
+
+    def _events(self, command: Command) -> list[LinkEvent]:
+        """Let a little time pass (a control period, or a short wait); the events since."""
+        ...
+
+    def _request_stop(self) -> None: ...
+
+    def _lost(self) -> bool: ...
+
+    def _settled(self) -> LinkStatus:
+        """The status once the command's end has reached it."""
+        ...
+
+
+MAX_COMMAND_S = 3600.0  # vehicle time: a command still running after this is a fault
+PROGRESS_EVERY_S = 1.0  # vehicle time between progress calls
+
+
+def follow(
+    link: Followable,
+    command: Command,
+    *,
+    progress: Progress | None = None,
+    should_stop: Callable[[], bool] | None = None,
+    max_command_s: float = MAX_COMMAND_S,
+) -> Outcome:
+    """Send ``command`` and follow it to its end, by the same rules on every link: its
+    ``done`` ends it (``stopped`` after the operator's stop); an e-stop, a fault, the
+    command aborted, or the vehicle found stopped ends it as ``estop`` or ``fault``;
+    silence ends it as ``link_lost``; so does a command running past
+    ``max_command_s`` of vehicle time, as a ``fault``."""
+    refused = link._submit(command)
+    if refused is not None:
+        kind: OutcomeKind = "link_lost" if link._lost() else "refused"
+        return Outcome(kind, refused, link.status())
+    started = link.status().time_s
+    last_progress = -math.inf
+    stop_sent = False
+    while True:
+        if link._lost():
+            return Outcome("link_lost", "the vehicle stopped answering", link.status())
+        for event in link._events(command):
+            if event.kind is EventKind.DONE and event.ours:
+                return Outcome("stopped" if stop_sent else "done", event.detail, link._settled())
+            if event.kind in (EventKind.ESTOP, EventKind.FAULT):
+                kind = "estop" if event.kind is EventKind.ESTOP else "fault"
+                return Outcome(kind, event.detail, link.status())
+            if event.kind is EventKind.ABORTED and event.ours:
+                return Outcome("fault", event.detail, link.status())
+        status = link.status()
+        if status.state in (State.ESTOPPED, State.FAULT) and status.time_s > started:
+            kind = "estop" if status.state is State.ESTOPPED else "fault"
+            return Outcome(kind, status.state.value, status)
+        if should_stop is not None and not stop_sent and should_stop():
+            link._request_stop()
+            stop_sent = True
+        if status.time_s - started > max_command_s:
+            return Outcome("fault", f"command took longer than {max_command_s:.0f} s", status)
+        if progress is not None and status.time_s - last_progress >= PROGRESS_EVERY_S:
+            last_progress = status.time_s
+            progress(status)
+
+
 class VehicleLink(Protocol):
     """What the executor needs from a vehicle, wherever it is."""
 
@@ -128,7 +210,7 @@ class InProcessLink:
     runtime: Runtime = field(init=False)
     observers: list[Callable[[float, Status], None]] = field(default_factory=list)
     sample_observers: list[SampleObserver] = field(default_factory=list)
-    max_command_s: float = 3600.0
+    max_command_s: float = MAX_COMMAND_S
     realtime: bool = False  # pace the simulated clock to the wall clock
 
     def __post_init__(self) -> None:
@@ -225,39 +307,36 @@ class InProcessLink:
         progress: Progress | None = None,
         should_stop: Callable[[], bool] | None = None,
     ) -> Outcome:
+        return follow(
+            self,
+            command,
+            progress=progress,
+            should_stop=should_stop,
+            max_command_s=self.max_command_s,
+        )
+
+    def _submit(self, command: Command) -> str | None:
         self._drain()
         ticket = self.runtime.submit(command)
-        status = self._tick()
-        if ticket.refused is not None:
-            return Outcome("refused", ticket.refused, self.status())
-        started = self.time_s
-        stop_sent = False
-        k = 0
-        while True:
-            for event in self._drain():
-                if event.kind is EventKind.DONE and event.command == command:
-                    return Outcome("stopped" if stop_sent else "done", event.detail, self.status())
-                if event.kind is EventKind.ESTOP:
-                    return Outcome("estop", event.detail, self.status())
-                if event.kind is EventKind.FAULT:
-                    return Outcome("fault", event.detail, self.status())
-            if status.state in (State.ESTOPPED, State.FAULT):
-                kind: OutcomeKind = "estop" if status.state is State.ESTOPPED else "fault"
-                return Outcome(kind, status.state.value, self.status())
-            if status.state is State.IDLE and status.command is None and k > 0:
-                return Outcome("stopped" if stop_sent else "done", "idle", self.status())
-            if should_stop is not None and not stop_sent and should_stop():
-                if status.state is State.MOVING:
-                    self.runtime.submit(Stop())
-                stop_sent = True
-            if self.time_s - started > self.max_command_s:
-                return Outcome(
-                    "fault", f"command took longer than {self.max_command_s:.0f} s", self.status()
-                )
-            if progress is not None and k % 20 == 0:
-                progress(self.status())
-            status = self._tick()
-            k += 1
+        self._tick()
+        return ticket.refused
+
+    def _events(self, command: Command) -> list[LinkEvent]:
+        events = [LinkEvent(e.kind, e.detail, e.command == command) for e in self._drain()]
+        if not events:
+            self._tick()
+        return events
+
+    def _request_stop(self) -> None:
+        status = self.runtime.status
+        if status is not None and status.state is State.MOVING:
+            self.runtime.submit(Stop())
+
+    def _lost(self) -> bool:
+        return False
+
+    def _settled(self) -> LinkStatus:
+        return self.status()
 
     def wait(self, seconds: float) -> LinkStatus:
         end = self.time_s + seconds

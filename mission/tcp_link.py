@@ -14,7 +14,15 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from mission.links import LinkStatus, Outcome, Progress, SampleObserver, StepSample
+from mission.links import (
+    LinkEvent,
+    LinkStatus,
+    Outcome,
+    Progress,
+    SampleObserver,
+    StepSample,
+    follow,
+)
 from vehicle.commands import Command, EStop, Stop
 from vehicle.pose import Pose
 from vehicle.protocol import (
@@ -24,6 +32,7 @@ from vehicle.protocol import (
     encode_command,
     encode_line,
 )
+from vehicle.status import EventKind
 
 __all__ = ["TcpLink", "parse_address"]
 
@@ -53,7 +62,8 @@ class TcpLink:
         # Called (in the reader thread) with every status message's sample: the recorder.
         self._observers: list[SampleObserver] = []
         self._sock = sock
-        self._events: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
+        self._event_queue: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
+        self._command_id: int | None = None
         self._replies: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
         self._status: LinkStatus | None = None  # the latest status message, decoded
         self._last_heard = time.monotonic()
@@ -138,7 +148,7 @@ class TcpLink:
                         for observer in self._observers:
                             observer(sample)
                 elif kind == "event":
-                    self._events.put(message)
+                    self._event_queue.put(message)
                 elif kind in ("accepted", "refused", "error"):
                     self._replies.put(message)
         self._closed.set()
@@ -188,41 +198,37 @@ class TcpLink:
         progress: Progress | None = None,
         should_stop: Callable[[], bool] | None = None,
     ) -> Outcome:
-        while not self._events.empty():
-            self._events.get()
+        return follow(self, command, progress=progress, should_stop=should_stop)
+
+    def _submit(self, command: Command) -> str | None:
+        while not self._event_queue.empty():
+            self._event_queue.get()
         reply = self._request({"type": "command", "command": encode_command(command)})
         if reply.get("type") != "accepted":
-            if self._lost():
-                return Outcome("link_lost", "the vehicle does not answer", self.status())
-            return Outcome("refused", str(reply.get("reason")), self.status())
-        cid = reply["id"]
-        stop_sent = False
-        while True:
-            if self._lost():
-                return Outcome("link_lost", "the vehicle stopped answering", self.status())
-            try:
-                event = self._events.get(timeout=0.1)
-            except queue.Empty:
-                event = None
-            if event is not None:
-                kind = event.get("kind")
-                if kind == "done" and event.get("id") == cid:
-                    return Outcome(
-                        "stopped" if stop_sent else "done",
-                        str(event.get("detail")),
-                        self.refresh(),
-                    )
-                if kind == "estop":
-                    return Outcome("estop", str(event.get("detail")), self.status())
-                if kind == "fault":
-                    return Outcome("fault", str(event.get("detail")), self.status())
-                if kind == "aborted" and event.get("id") == cid:
-                    return Outcome("fault", str(event.get("detail")), self.status())
-            if should_stop is not None and not stop_sent and should_stop():
-                self._request({"type": "command", "command": encode_command(Stop())})
-                stop_sent = True
-            if progress is not None:
-                progress(self.status())
+            return "the vehicle does not answer" if self._lost() else str(reply.get("reason"))
+        self._command_id = reply["id"]
+        return None
+
+    def _events(self, command: Command) -> list[LinkEvent]:
+        try:
+            messages = [self._event_queue.get(timeout=0.1)]
+        except queue.Empty:
+            return []
+        while not self._event_queue.empty():
+            messages.append(self._event_queue.get())
+        events = []
+        for m in messages:
+            with contextlib.suppress(ValueError):  # an event kind this client does not know
+                kind = EventKind(m.get("kind"))
+                ours = m.get("id") == self._command_id
+                events.append(LinkEvent(kind, str(m.get("detail")), ours))
+        return events
+
+    def _request_stop(self) -> None:
+        self._request({"type": "command", "command": encode_command(Stop())})
+
+    def _settled(self) -> LinkStatus:
+        return self.refresh()
 
     def wait(self, seconds: float) -> LinkStatus:
         start = self.status().time_s
