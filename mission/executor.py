@@ -27,7 +27,7 @@ from mission.links import LinkStatus, Outcome, VehicleLink
 from mission.plan.compile import Step
 from mission.plan.model import Plan
 from mission.robot import RobotLink, SightingFailed, WorkOrder
-from mission.runfiles import RunDir
+from mission.runfiles import Checkpoint, RunDir
 from vehicle import LegsUp, Line, SetPose, Turn
 from vehicle.commands import Command, Fix
 from vehicle.legs import LegPosition
@@ -186,29 +186,28 @@ class Executor:
         self, next_step: int, results: dict[str, StationResult], started_s: float
     ) -> None:
         status = self.link.status()
-        truth = status.truth
         self.run.write_checkpoint(
-            {
-                "plan_hash": self.plan_hash,
-                "plan_name": self.plan.name,
-                "next_step": next_step,
-                "stations": {k: v.to_json() for k, v in results.items()},
-                "estimated": [status.x_m, status.y_m, status.heading_rad],
-                "truth": None if truth is None else [truth.x_m, truth.y_m, truth.heading_rad],
-                "legs": status.legs.value,
-                "elapsed_s": status.time_s - started_s,
-            }
+            Checkpoint(
+                plan_hash=self.plan_hash,
+                plan_name=self.plan.name,
+                next_step=next_step,
+                stations={k: v.to_json() for k, v in results.items()},
+                estimated=status.pose,
+                truth=status.truth,
+                legs=status.legs,
+                elapsed_s=status.time_s - started_s,
+            )
         )
 
-    def run_mission(self, checkpoint: dict[str, Any] | None = None) -> MissionReport:
+    def run_mission(self, checkpoint: Checkpoint | None = None) -> MissionReport:
         """Run from the start, or from ``checkpoint``'s next step."""
         results: dict[str, StationResult] = {}
         start_index = 0
         elapsed_before = 0.0
         if checkpoint is not None:
-            start_index = int(checkpoint["next_step"])
-            results = {k: StationResult.from_json(v) for k, v in checkpoint["stations"].items()}
-            elapsed_before = float(checkpoint.get("elapsed_s", 0.0))
+            start_index = checkpoint.next_step
+            results = {k: StationResult.from_json(v) for k, v in checkpoint.stations.items()}
+            elapsed_before = checkpoint.elapsed_s
         started_s = self.link.status().time_s - elapsed_before
         self._log(
             "mission_start" if checkpoint is None else "mission_resume",

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from mission.executor import Executor, MissionReport, StationResult
 from mission.links import InProcessLink, LinkStatus, VehicleLink
@@ -19,7 +19,7 @@ from mission.plan import CheckResult
 from mission.plan.compile import Step
 from mission.plan.model import Plan
 from mission.robot import SimulatedRobot
-from mission.runfiles import RunDir, RunMeta
+from mission.runfiles import Checkpoint, RunDir, RunMeta
 from vehicle.sim.experiments import run_rng
 
 if TYPE_CHECKING:
@@ -40,7 +40,7 @@ class MissionRun:
     steps: list[Step]
     run_dir: RunDir
     meta: RunMeta
-    checkpoint: dict[str, Any] | None
+    checkpoint: Checkpoint | None
     link: VehicleLink
     record: bool = True
     view: bool = False

@@ -17,7 +17,11 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from vehicle.legs import LegPosition
+from vehicle.pose import Pose
+
 __all__ = [
+    "Checkpoint",
     "RunDir",
     "RunDirError",
     "RunMeta",
@@ -92,14 +96,13 @@ class RunDir:
     def write_meta(self, meta: RunMeta) -> None:
         (self.path / "run.json").write_text(json.dumps(meta.to_json(), indent=1), encoding="utf-8")
 
-    def write_checkpoint(self, data: dict[str, Any]) -> None:
-        self._atomic(self.checkpoint_path, data)
+    def write_checkpoint(self, checkpoint: Checkpoint) -> None:
+        self._atomic(self.checkpoint_path, checkpoint.to_json())
 
-    def read_checkpoint(self) -> dict[str, Any] | None:
+    def read_checkpoint(self) -> Checkpoint | None:
         if not self.checkpoint_path.exists():
             return None
-        data: dict[str, Any] = json.loads(self.checkpoint_path.read_text(encoding="utf-8"))
-        return data
+        return Checkpoint.from_json(json.loads(self.checkpoint_path.read_text(encoding="utf-8")))
 
     def write_report(self, data: dict[str, Any]) -> None:
         self._atomic(self.report_path, data)
@@ -112,6 +115,51 @@ class RunDir:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
+
+
+@dataclass
+class Checkpoint:
+    """Where a run stands after a step (``checkpoint.json``), bound to the plan's hash:
+    the next step, the stations so far, and the vehicle as it was."""
+
+    plan_hash: str
+    plan_name: str
+    next_step: int
+    stations: dict[str, dict[str, Any]]  # each station's report (StationResult.to_json)
+    estimated: Pose
+    truth: Pose | None  # the simulator's, when the vehicle is simulated
+    legs: LegPosition
+    elapsed_s: float = 0.0
+
+    def to_json(self) -> dict[str, Any]:
+        def xyh(pose: Pose | None) -> list[float] | None:
+            return None if pose is None else [pose.x_m, pose.y_m, pose.heading_rad]
+
+        return {
+            "plan_hash": self.plan_hash,
+            "plan_name": self.plan_name,
+            "next_step": self.next_step,
+            "stations": self.stations,
+            "estimated": xyh(self.estimated),
+            "truth": xyh(self.truth),
+            "legs": self.legs.value,
+            "elapsed_s": self.elapsed_s,
+        }
+
+    @staticmethod
+    def from_json(data: dict[str, Any]) -> Checkpoint:
+        """Read ``checkpoint.json`` (KeyError, TypeError or ValueError when damaged)."""
+        truth = data.get("truth")
+        return Checkpoint(
+            plan_hash=str(data["plan_hash"]),
+            plan_name=str(data.get("plan_name", "")),
+            next_step=int(data["next_step"]),
+            stations=dict(data["stations"]),
+            estimated=Pose(*map(float, data["estimated"])),
+            truth=None if not truth else Pose(*map(float, truth)),
+            legs=LegPosition(data.get("legs", "between")),
+            elapsed_s=float(data.get("elapsed_s", 0.0)),
+        )
 
 
 class RunDirError(Exception):
@@ -173,7 +221,7 @@ def start_run(out: Path | None, plan_name: str, meta: RunMeta) -> RunDir:
 
 def resume_run(
     path: Path, plan_hash: str, steps: int, *, seed: int
-) -> tuple[RunDir, RunMeta, dict[str, Any]]:
+) -> tuple[RunDir, RunMeta, Checkpoint]:
     """The run in ``path``, its metadata (one more resume) and its checkpoint, when the
     plan is unchanged and the run not yet complete."""
     run_dir = RunDir(path)
@@ -183,16 +231,20 @@ def resume_run(
     try:
         meta = RunMeta.from_json(json.loads(meta_path.read_text(encoding="utf-8")), seed=seed)
         checkpoint = run_dir.read_checkpoint()
+    except KeyError as exc:
+        raise RunDirError(
+            f"{path}: its checkpoint is damaged (it lacks {exc}): start a new run"
+        ) from None
     except (OSError, ValueError, TypeError) as exc:
         raise RunDirError(f"{path}: its run.json or checkpoint cannot be read: {exc}") from None
     if checkpoint is None:
         raise RunDirError(f"{path} has no checkpoint to resume from")
-    if checkpoint.get("plan_hash") != plan_hash:
+    if checkpoint.plan_hash != plan_hash:
         raise RunDirError(
             f"the plan has changed since the run in {path} started (its hash differs): "
             "a changed plan cannot be resumed; start a new run"
         )
-    if int(checkpoint.get("next_step", 0)) >= steps:
+    if checkpoint.next_step >= steps:
         raise RunDirError(f"the run in {path} has already completed")
     meta.resumes += 1
     run_dir.write_meta(meta)

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from mission.links import InProcessLink, VehicleLink
 from mission.plan.model import Plan
-from mission.runfiles import RunMeta
+from mission.runfiles import Checkpoint, RunMeta
 from vehicle import Controller, SetPose
 from vehicle.calibration import VehicleCalibration, apply_calibration, calibration_sigma
+from vehicle.legs import LegPosition
 from vehicle.params import ControllerParams, improved_params
 from vehicle.pose import Pose
 from vehicle.sim.experiments import run_rng, seeded_unit
@@ -98,7 +99,7 @@ def simulated_link(
 def open_simulated(
     plan: Plan,
     seed: int,
-    checkpoint: dict[str, Any] | None,
+    checkpoint: Checkpoint | None,
     resumes: int = 0,
     realtime: bool = False,
     controller: str = "paper",
@@ -120,12 +121,11 @@ def open_simulated(
     )
     if checkpoint is None:
         return link_at(plan.start.pose)
-    truth = Pose(*checkpoint["truth"]) if checkpoint.get("truth") else plan.start.pose
+    truth = checkpoint.truth or plan.start.pose
     link = link_at(truth, resumes=resumes)
-    link.vehicle.place(truth, legs_down=checkpoint.get("legs") != "up")
+    link.vehicle.place(truth, legs_down=checkpoint.legs is not LegPosition.UP)
     link.runtime.tick()
-    est = checkpoint["estimated"]
-    link.execute(SetPose(Pose(est[0], est[1], est[2])))
+    link.execute(SetPose(checkpoint.estimated))
     return link
 
 
@@ -133,7 +133,7 @@ def open_vehicle(
     address: str,
     plan: Plan,
     *,
-    checkpoint: dict[str, Any] | None,
+    checkpoint: Checkpoint | None,
     meta: RunMeta,
     realtime: bool = False,
     secret_file: Path | None = None,

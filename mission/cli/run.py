@@ -30,7 +30,15 @@ from mission.missions import MissionRun, carry_out
 from mission.plan import compile_plan
 from mission.plan.compile import Step
 from mission.plan.model import Plan
-from mission.runfiles import RunDir, RunDirError, RunMeta, plan_hash, resume_run, start_run
+from mission.runfiles import (
+    Checkpoint,
+    RunDir,
+    RunDirError,
+    RunMeta,
+    plan_hash,
+    resume_run,
+    start_run,
+)
 from mission.vehicles import CONTROLLERS, VehicleOpenError, open_vehicle
 from vehicle.pose import wrap_angle
 
@@ -217,7 +225,7 @@ def _check_options(
 
 def _open_run_dir(
     resume: Path | None, out_dir: Path | None, plan: Plan, meta: RunMeta, steps: int
-) -> tuple[RunDir, RunMeta, dict[str, object] | None]:
+) -> tuple[RunDir, RunMeta, Checkpoint | None]:
     try:
         if resume is not None:
             return resume_run(resume, meta.plan_hash, steps, seed=meta.seed)
@@ -230,7 +238,7 @@ def _open_link(
     vehicle: str,
     plan: Plan,
     meta: RunMeta,
-    checkpoint: dict[str, object] | None,
+    checkpoint: Checkpoint | None,
     realtime: bool,
     secret_file: Path | None,
 ) -> VehicleLink:

@@ -175,7 +175,7 @@ def test_resume_after_a_kill_at_every_step_boundary(tmp_path):
         with pytest.raises(Killed):
             ex.run_mission()
         checkpoint = run.read_checkpoint()
-        assert checkpoint["next_step"] == k
+        assert checkpoint.next_step == k
         resumed, _ = executor(SMALL, run, checkpoint=checkpoint, resumes=1)
         report = resumed.run_mission(checkpoint)
         assert report.completed, (k, report.reason)
@@ -201,7 +201,7 @@ def test_kill_during_work_redoes_only_unfinished_work(tmp_path):
     with pytest.raises(Killed):
         ex.run_mission()
     checkpoint = run.read_checkpoint()
-    assert checkpoint["next_step"] == work_b and checkpoint["legs"] == "down"
+    assert checkpoint.next_step == work_b and checkpoint.legs is LegPosition.DOWN
     resumed, relink = executor(SMALL, run, checkpoint=checkpoint, resumes=1)
     assert relink.status().legs is LegPosition.DOWN  # the legs were re-read, still down
     report = resumed.run_mission(checkpoint)
