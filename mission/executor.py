@@ -24,14 +24,23 @@ from enum import Enum
 from typing import Any, Literal
 
 from mission.links import LinkStatus, Outcome, VehicleLink
-from mission.plan.compile import Step
+from mission.plan.compile import (
+    CheckStep,
+    LegsDownStep,
+    LegsUpStep,
+    LineStep,
+    SetPoseStep,
+    Step,
+    TurnStep,
+    WorkStep,
+)
 from mission.plan.model import Plan
 from mission.robot import RobotLink, SightingFailed, WorkOrder
 from mission.runfiles import Checkpoint, RunDir
-from vehicle import LegsUp, Line, SetPose, Turn
+from vehicle import LegsUp, Line, Turn
 from vehicle.commands import Command, Fix
 from vehicle.legs import LegPosition
-from vehicle.pose import Pose, wrap_angle
+from vehicle.pose import wrap_angle
 from vehicle.status import State
 
 __all__ = ["Executor", "MissionReport", "StationResult", "StopCause"]
@@ -228,23 +237,8 @@ class Executor:
                     index, results, started_s, f"stopped by the operator before step {index}"
                 )
             self._log("step_start", step=index, kind=step.kind, what=step.describe())
-            if step.kind == "work":
-                outcome = self._work(step, results)
-            elif step.kind == "check":
-                outcome = self._check(step)
-            else:
-                command = self._command_for(
-                    step, resumed=index == start_index and checkpoint is not None
-                )
-                outcome = (
-                    Outcome("done", "nothing left to do")
-                    if command is None
-                    else self.link.execute(
-                        command,
-                        should_stop=self.should_stop,
-                        progress=self._progress_cb(step, results),
-                    )
-                )
+            resumed = index == start_index and checkpoint is not None
+            outcome = self._carry_out(step, results, resumed=resumed)
             self._log("step_end", step=index, outcome=outcome.kind, detail=outcome.detail)
             if outcome.kind == "stopped":
                 # Ctrl-C mid-move: the vehicle ramped to a stop; resume finishes the step.
@@ -256,7 +250,7 @@ class Executor:
                 )
             if outcome.kind != "done":
                 return self._stopped(outcome, index, results, started_s)
-            if step.kind == "legs_down" and step.station is not None:
+            if isinstance(step, LegsDownStep):
                 results.setdefault(step.station.id, StationResult(step.station.id))
             index += 1
             self._checkpoint(index, results, started_s)
@@ -273,20 +267,34 @@ class Executor:
 
     # --- steps ---------------------------------------------------------------
 
-    def _command_for(self, step: Step, *, resumed: bool) -> Command | None:
+    def _carry_out(
+        self, step: Step, results: dict[str, StationResult], *, resumed: bool
+    ) -> Outcome:
+        """One step: the robot's (work, check), or a vehicle command followed to its end."""
+        if isinstance(step, WorkStep):
+            return self._work(step, results)
+        if isinstance(step, CheckStep):
+            return self._check(step)
+        command = self._command_for(step, resumed=resumed)
+        if command is None:
+            return Outcome("done", "nothing left to do")
+        return self.link.execute(
+            command, should_stop=self.should_stop, progress=self._progress_cb(step, results)
+        )
+
+    def _command_for(
+        self, step: SetPoseStep | LineStep | TurnStep | LegsDownStep | LegsUpStep, *, resumed: bool
+    ) -> Command | None:
         target = step.pose_after
         status = self.link.status()
-        if step.kind == "line":
+        if isinstance(step, LineStep):
             # What is left to the nominal end, along the step's heading.
             c, s = math.cos(target.heading_rad), math.sin(target.heading_rad)
             remaining = (target.x_m - status.x_m) * c + (target.y_m - status.y_m) * s
             if abs(remaining) < MIN_MOVE_M:
                 return None
-            if self.hold_line:
-                return Line(remaining, Pose(target.x_m, target.y_m, target.heading_rad))
-            return Line(remaining)
-        if step.kind == "turn":
-            assert isinstance(step.command, Turn)
+            return Line(remaining, target) if self.hold_line else Line(remaining)
+        if isinstance(step, TurnStep):
             if not resumed and not self.hold_line:
                 return step.command
             # Resumed, or re-planned after fixes: turn to the planned heading.
@@ -294,9 +302,6 @@ class Executor:
             if abs(left) < MIN_TURN_RAD:
                 return None
             return Turn(left, step.command.radius_m)
-        if step.kind == "set_pose":
-            assert isinstance(step.command, SetPose)
-            return step.command
         return step.command
 
     def _reread_legs(self, index: int) -> Outcome | None:
@@ -316,9 +321,8 @@ class Executor:
             return None if outcome.kind == "done" else outcome
         return None
 
-    def _work(self, step: Step, results: dict[str, StationResult]) -> Outcome:
+    def _work(self, step: WorkStep, results: dict[str, StationResult]) -> Outcome:
         station = step.station
-        assert station is not None
         result = results.setdefault(station.id, StationResult(station.id))
         result.planned = (step.pose_after.x_m, step.pose_after.y_m)
         status = self.link.status()
@@ -374,10 +378,9 @@ class Executor:
                     status,
                 )
 
-    def _check(self, step: Step) -> Outcome:
+    def _check(self, step: CheckStep) -> Outcome:
         """The robot sights the check's landmarks; the vehicle fuses what it measured."""
         item = step.check
-        assert item is not None
         landmarks = [self.plan.site.landmark(i) for i in item.landmarks]
         status = self.link.status()
         what = f"check at step {step.index} ({', '.join(item.landmarks)})"

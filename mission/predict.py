@@ -24,11 +24,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from mission.plan.check import CheckResult
-from mission.plan.compile import compile_plan
+from mission.plan.compile import CheckStep, LineStep, TurnStep, WorkStep, compile_plan
 from mission.plan.landmarks import SightingParams, check_covariance
 from mission.plan.model import Plan
 from vehicle.calibration import VehicleCalibration, apply_calibration
-from vehicle.commands import Turn
 from vehicle.params import ControllerParams
 from vehicle.pose import Pose
 from vehicle.sim.batch import (
@@ -141,16 +140,16 @@ def mission_ops(
     nominal: dict[str, tuple[float, float]] = {}
     for step in compile_plan(plan, checked.items):
         pose = step.pose_after
-        if step.kind == "line":
+        if isinstance(step, LineStep):
             ops.append(BatchLine((pose.x_m, pose.y_m), pose.heading_rad))
-        elif isinstance(step.command, Turn):
+        elif isinstance(step, TurnStep):
             # The compiled command carries the angle and the radius (the plan's or the
             # vehicle's), as the executor sends it.
             assert step.command.radius_m is not None  # compile_plan gives every turn one
             ops.append(BatchTurn(step.command.angle_rad, step.command.radius_m))
-        elif step.kind == "check" and step.check is not None:
+        elif isinstance(step, CheckStep):
             ops.append(_check_op(plan, step.check.landmarks, pose))
-        elif step.kind == "work" and step.station is not None:
+        elif isinstance(step, WorkStep):
             sid = step.station.id
             nominal.setdefault(sid, (pose.x_m, pose.y_m))
             ops.append(BatchRest(2 * legs_travel_s + step.station.duration_s, mark=sid))

@@ -20,6 +20,7 @@ from mission.plan import (
     Plan,
     compile_plan,
 )
+from mission.plan.compile import LegsUpStep, WorkStep
 from mission.plan.svg import render_svg
 from vehicle.pose import wrap_angle
 
@@ -121,7 +122,9 @@ def show(
             f"{pose.x_m:.3f}",
             f"{pose.y_m:.3f}",
             f"{math.degrees(wrap_angle(pose.heading_rad)):.0f}°",
-            "" if cl is None or step.kind in ("work", "legs_up") else f"{max(cl, 0.0):.2f}{flag}",
+            ""
+            if cl is None or isinstance(step, WorkStep | LegsUpStep)
+            else f"{max(cl, 0.0):.2f}{flag}",
         )
     _out.print(table)
     errors = [f for f in checked.findings if f.severity == "error"]

@@ -28,7 +28,7 @@ from mission.executor import MissionReport, StationResult, StopCause
 from mission.links import LinkStatus, VehicleLink
 from mission.missions import MissionRun, carry_out
 from mission.plan import compile_plan
-from mission.plan.compile import Step
+from mission.plan.compile import CheckStep, Step
 from mission.plan.model import Plan
 from mission.runfiles import (
     Checkpoint,
@@ -149,7 +149,7 @@ def run(
     unit = read_calibrated_unit(calibration)
     p, checked = valid_plan(plan, "is not a valid plan: nothing was sent to the vehicle")
     steps = compile_plan(p, checked.items)
-    checks = any(s.kind == "check" for s in steps)
+    checks = any(isinstance(s, CheckStep) for s in steps)
     if checks and vehicle == "sim" and controller != "improved" and resume is None:
         raise fail(
             f"{plan} has landmark checks, which need a controller that fuses "

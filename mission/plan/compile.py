@@ -7,77 +7,153 @@ is not a vehicle command: the executor hands it to the robot.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
+from dataclasses import dataclass, field
+from typing import ClassVar
 
 from mission.plan.geometry import ItemGeometry
 from mission.plan.model import CheckItem, LineItem, Plan, RouteItem, StationItem, TurnItem
-from vehicle.commands import Command, LegsDown, LegsUp, Line, SetPose, Turn
+from vehicle.commands import LegsDown, LegsUp, Line, SetPose, Turn
 from vehicle.pose import Pose
 
-__all__ = ["Step", "StepKind", "compile_plan"]
-
-StepKind = Literal["set_pose", "line", "turn", "legs_down", "work", "legs_up", "check"]
+__all__ = [
+    "CheckStep",
+    "LegsDownStep",
+    "LegsUpStep",
+    "LineStep",
+    "SetPoseStep",
+    "Step",
+    "TurnStep",
+    "WorkStep",
+    "compile_plan",
+]
 
 
 @dataclass(frozen=True, slots=True)
-class Step:
-    """One step of a mission: a vehicle command, or the robot's work at a station."""
+class _Step:
+    """What every step has: its place in the mission and where the plan puts the
+    vehicle after it. ``kind`` names the variant in the run log."""
 
     index: int
-    kind: StepKind
-    command: Command | None  # None for "work"
     pose_after: Pose
-    item: RouteItem | None  # None for the opening set_pose
-    station: StationItem | None = None
-    check: CheckItem | None = None
+
+    @property
+    def item(self) -> RouteItem | None:
+        """The route item the step comes from (None for the opening set pose)."""
+        return None
+
+
+@dataclass(frozen=True, slots=True)
+class SetPoseStep(_Step):
+    """The operator's start pose, given to the vehicle."""
+
+    command: SetPose
+    kind: ClassVar[str] = "set_pose"
 
     def describe(self) -> str:
-        match self.kind:
-            case "set_pose":
-                return "set pose (start)"
-            case "line":
-                assert isinstance(self.item, LineItem)
-                return f"line {self.item.distance_m:+g} m"
-            case "turn":
-                assert isinstance(self.item, TurnItem)
-                side = "left" if self.item.direction > 0 else "right"
-                radius = "" if self.item.radius_m is None else f" at {self.item.radius_m:g} m"
-                return f"turn {side}{radius}"
-            case "legs_down" | "legs_up":
-                assert self.station is not None
-                return f"{self.kind.replace('_', ' ')} at {self.station.id}"
-            case "check":
-                assert self.check is not None
-                return "check " + ", ".join(self.check.landmarks)
-            case "work":
-                assert self.station is not None
-                label = self.station.work or "work"
-                return f"robot {label} at {self.station.id}, {self.station.duration_s:g} s"
+        return "set pose (start)"
+
+
+@dataclass(frozen=True, slots=True)
+class LineStep(_Step):
+    line: LineItem
+    command: Line
+    kind: ClassVar[str] = "line"
+
+    @property
+    def item(self) -> RouteItem:
+        return self.line
+
+    def describe(self) -> str:
+        return f"line {self.line.distance_m:+g} m"
+
+
+@dataclass(frozen=True, slots=True)
+class TurnStep(_Step):
+    turn: TurnItem
+    command: Turn  # its radius always given: the item's, or the vehicle's
+    kind: ClassVar[str] = "turn"
+
+    @property
+    def item(self) -> RouteItem:
+        return self.turn
+
+    def describe(self) -> str:
+        side = "left" if self.turn.direction > 0 else "right"
+        radius = "" if self.turn.radius_m is None else f" at {self.turn.radius_m:g} m"
+        return f"turn {side}{radius}"
+
+
+@dataclass(frozen=True, slots=True)
+class _StationStep(_Step):
+    station: StationItem
+
+    @property
+    def item(self) -> RouteItem:
+        return self.station
+
+
+@dataclass(frozen=True, slots=True)
+class LegsDownStep(_StationStep):
+    command: LegsDown = field(default_factory=LegsDown)
+    kind: ClassVar[str] = "legs_down"
+
+    def describe(self) -> str:
+        return f"legs down at {self.station.id}"
+
+
+@dataclass(frozen=True, slots=True)
+class WorkStep(_StationStep):
+    """The robot's work at a station: not a vehicle command, the executor hands it on."""
+
+    kind: ClassVar[str] = "work"
+
+    def describe(self) -> str:
+        label = self.station.work or "work"
+        return f"robot {label} at {self.station.id}, {self.station.duration_s:g} s"
+
+
+@dataclass(frozen=True, slots=True)
+class LegsUpStep(_StationStep):
+    command: LegsUp = field(default_factory=LegsUp)
+    kind: ClassVar[str] = "legs_up"
+
+    def describe(self) -> str:
+        return f"legs up at {self.station.id}"
+
+
+@dataclass(frozen=True, slots=True)
+class CheckStep(_Step):
+    """The robot sights landmarks; the vehicle fuses what it measured."""
+
+    check: CheckItem
+    kind: ClassVar[str] = "check"
+
+    @property
+    def item(self) -> RouteItem:
+        return self.check
+
+    def describe(self) -> str:
+        return "check " + ", ".join(self.check.landmarks)
+
+
+Step = SetPoseStep | LineStep | TurnStep | LegsDownStep | WorkStep | LegsUpStep | CheckStep
 
 
 def compile_plan(plan: Plan, items: list[ItemGeometry]) -> list[Step]:
     """The mission's steps; ``items`` is ``trace_route(plan, ...)``."""
     start = plan.start.pose
-    steps: list[Step] = [
-        Step(0, "set_pose", SetPose(Pose(start.x_m, start.y_m, start.heading_rad)), start, None)
-    ]
-
-    def add(
-        kind: StepKind, command: Command | None, g: ItemGeometry, station: StationItem | None = None
-    ) -> None:
-        steps.append(Step(len(steps), kind, command, g.after, g.item, station))
-
+    steps: list[Step] = [SetPoseStep(0, start, SetPose(start))]
     for g in items:
-        item = g.item
+        item, at = g.item, g.after
         if isinstance(item, LineItem):
-            add("line", Line(item.distance_m), g)
+            steps.append(LineStep(len(steps), at, item, Line(item.distance_m)))
         elif isinstance(item, TurnItem):
-            add("turn", Turn(item.angle_rad, item.radius_m or plan.vehicle.turn_radius_m), g)
+            turn = Turn(item.angle_rad, item.radius_m or plan.vehicle.turn_radius_m)
+            steps.append(TurnStep(len(steps), at, item, turn))
         elif isinstance(item, CheckItem):
-            steps.append(Step(len(steps), "check", None, g.after, item, check=item))
+            steps.append(CheckStep(len(steps), at, item))
         else:
-            add("legs_down", LegsDown(), g, item)
-            add("work", None, g, item)
-            add("legs_up", LegsUp(), g, item)
+            steps.append(LegsDownStep(len(steps), at, item))
+            steps.append(WorkStep(len(steps), at, item))
+            steps.append(LegsUpStep(len(steps), at, item))
     return steps
