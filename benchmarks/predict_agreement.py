@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from mission.plan import check_plan, compile_plan, load_plan
+from mission.plan.compile import WorkStep
 from mission.predict import predict_plan
 
 ROOT = Path(__file__).parents[1]
@@ -41,7 +42,7 @@ def agreement(path: Path, seeds: int, jobs: int) -> dict:
     checked = check_plan(plan)
     prediction = predict_plan(plan, checked, runs=seeds, seed=1)
     nominal = {
-        s.station.id: s.pose_after for s in compile_plan(plan, checked.items) if s.kind == "work"
+        s.station.id: s.pose_after for s in compile_plan(plan, checked.items) if isinstance(s, WorkStep)
     }
     with tempfile.TemporaryDirectory() as tmp, cf.ThreadPoolExecutor(jobs) as pool:
         reports = list(pool.map(lambda k: _run(path, k, Path(tmp)), range(1, seeds + 1)))

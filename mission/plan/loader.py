@@ -11,8 +11,9 @@ from __future__ import annotations
 import contextlib
 import difflib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import TypeVar
 
@@ -58,6 +59,36 @@ class LoadResult:
 
 class _Invalid(Exception):
     """A value was wrong; the finding is already recorded."""
+
+
+class _Tries:
+    """Reads that may each fail: a failed one has recorded its finding already, gives a
+    default so that the rest is still read (every error in one pass), and fails the
+    whole at :meth:`check`."""
+
+    def __init__(self) -> None:
+        self.failed = False
+
+    def __call__(self, read: Callable[[], T], default: T) -> T:
+        try:
+            return read()
+        except _Invalid:
+            self.failed = True
+            return default
+
+    def each(self, read: Callable[[Node, int], T], nodes: Sequence[Node]) -> list[T]:
+        """``read`` of every node, the ones that failed left out."""
+        out: list[T] = []
+        for i, node in enumerate(nodes):
+            try:
+                out.append(read(node, i))
+            except _Invalid:
+                self.failed = True
+        return out
+
+    def check(self) -> None:
+        if self.failed:
+            raise _Invalid()
 
 
 class _Reader:
@@ -200,15 +231,9 @@ class _Reader:
         items = self.sequence(
             node, what, min_items=min_points, max_items=MAX_POLYGON_POINTS, noun="point"
         )
-        out: list[tuple[float, float]] = []
-        bad = False
-        for i, item in enumerate(items):
-            try:
-                out.append(self.point(item, f"point {i + 1} of {what}"))
-            except _Invalid:
-                bad = True
-        if bad:
-            raise _Invalid()
+        tries = _Tries()
+        out = tries.each(lambda item, i: self.point(item, f"point {i + 1} of {what}"), items)
+        tries.check()
         return tuple(out)
 
     def optional(
@@ -347,54 +372,41 @@ def _read_site(r: _Reader, node: Node) -> Site:
     found = r.mapping(
         node, "site", ("boundary",), ("walls", "wall_thickness", "obstacles", "landmarks")
     )
-    bad = False
+    tries = _Tries()
     landmarks: tuple[Landmark, ...] = ()
     if "landmarks" in found:
-        try:
-            landmarks = _read_landmarks(r, found["landmarks"][1])
-        except _Invalid:
-            bad = True
+        landmarks = tries(lambda: _read_landmarks(r, found["landmarks"][1]), ())
     boundary: tuple[tuple[float, float], ...] = ()
-    walls: list[Wall] = []
-    obstacles: list[Obstacle] = []
-    thickness = 0.15
-    try:
-        if "boundary" in found:
-            boundary = r.points(found["boundary"][1], "site boundary", min_points=3)
-    except _Invalid:
-        bad = True
-    try:
-        thickness = r.optional(
+    if "boundary" in found:
+        node_b = found["boundary"][1]
+        boundary = tries(lambda: r.points(node_b, "site boundary", min_points=3), ())
+    thickness = tries(
+        lambda: r.optional(
             found,
             "wall_thickness",
             lambda n: r.number(n, "wall_thickness", low=0.0, low_open=True, high=2.0, unit="m"),
             0.15,
-        )
-    except _Invalid:
-        bad = True
+        ),
+        0.15,
+    )
+    walls: list[Wall] = []
     if "walls" in found:
-        try:
-            for i, wall in enumerate(
-                r.sequence(found["walls"][1], "walls", max_items=MAX_POLYGON_POINTS)
-            ):
-                try:
-                    walls.append(Wall(r.points(wall, f"wall {i + 1}", min_points=2), wall.mark))
-                except _Invalid:
-                    bad = True
-        except _Invalid:
-            bad = True
+        wall_nodes: Sequence[Node] = tries(
+            lambda: r.sequence(found["walls"][1], "walls", max_items=MAX_POLYGON_POINTS), ()
+        )
+        walls = tries.each(
+            lambda wall, i: Wall(r.points(wall, f"wall {i + 1}", min_points=2), wall.mark),
+            wall_nodes,
+        )
+    obstacles: list[Obstacle] = []
     if "obstacles" in found:
-        try:
-            for i, item in enumerate(
-                r.sequence(found["obstacles"][1], "obstacles", max_items=MAX_POLYGON_POINTS)
-            ):
-                try:
-                    obstacles.append(_read_obstacle(r, item, i))
-                except _Invalid:
-                    bad = True
-        except _Invalid:
-            bad = True
-    if bad or "boundary" not in found:
+        obstacle_nodes: Sequence[Node] = tries(
+            lambda: r.sequence(found["obstacles"][1], "obstacles", max_items=MAX_POLYGON_POINTS),
+            (),
+        )
+        obstacles = tries.each(lambda item, i: _read_obstacle(r, item, i), obstacle_nodes)
+    tries.check()
+    if "boundary" not in found:
         raise _Invalid()
     return Site(
         boundary=boundary,
@@ -474,7 +486,7 @@ def _read_obstacle(r: _Reader, node: Node, i: int) -> Obstacle:
 def _read_vehicle(r: _Reader, node: Node) -> VehicleSpec:
     found = r.mapping(node, "vehicle", (), ("length", "width", "turn_radius", "clearance"))
     d = VehicleSpec()
-    bad = False
+    tries = _Tries()
     values: dict[str, float] = {}
     for key, low, high, default in (
         ("length", 0.5, 10.0, d.length_m),
@@ -486,12 +498,8 @@ def _read_vehicle(r: _Reader, node: Node) -> VehicleSpec:
         def metres(n: Node, k: str = key, lo: float = low, hi: float = high) -> float:
             return r.number(n, f"vehicle {k}", low=lo, high=hi, unit="m")
 
-        try:
-            values[key] = r.optional(found, key, metres, default)
-        except _Invalid:
-            bad = True
-    if bad:
-        raise _Invalid()
+        values[key] = tries(partial(r.optional, found, key, metres, default), default)
+    tries.check()
     return VehicleSpec(
         length_m=values["length"],
         width_m=values["width"],
@@ -531,15 +539,9 @@ _ROUTE_KINDS = ("line", "turn", "station", "check")
 
 def _read_route(r: _Reader, node: Node) -> tuple[RouteItem, ...]:
     items = r.sequence(node, "route", min_items=1)
-    route: list[RouteItem] = []
-    bad = False
-    for i, item in enumerate(items):
-        try:
-            route.append(_read_route_item(r, item, i))
-        except _Invalid:
-            bad = True
-    if bad:
-        raise _Invalid()
+    tries = _Tries()
+    route = tries.each(lambda item, i: _read_route_item(r, item, i), items)
+    tries.check()
     return tuple(route)
 
 
@@ -602,24 +604,22 @@ def _read_turn(r: _Reader, node: Node, key_mark: Mark, i: int, what: str) -> Tur
     if isinstance(node, NodeScalar):
         return TurnItem(_read_direction(r, node, f"{what}: turn"), None, key_mark, i)
     found = r.mapping(node, f"{what}: turn", ("direction",), ("radius",))
+    tries = _Tries()
     direction = None
-    radius = None
-    bad = False
-    try:
-        if "direction" in found:
-            direction = _read_direction(r, found["direction"][1], f"{what}: turn direction")
-    except _Invalid:
-        bad = True
-    try:
-        radius = r.optional(
+    if "direction" in found:
+        node_d = found["direction"][1]
+        direction = tries(lambda: _read_direction(r, node_d, f"{what}: turn direction"), None)
+    radius = tries(
+        lambda: r.optional(
             found,
             "radius",
             lambda n: r.number(n, f"{what}: turn radius", low=0.5, high=20.0, unit="m"),
             None,
-        )
-    except _Invalid:
-        bad = True
-    if bad or direction is None:
+        ),
+        None,
+    )
+    tries.check()
+    if direction is None:
         raise _Invalid()
     return TurnItem(direction, radius, key_mark, i)
 
@@ -627,27 +627,24 @@ def _read_turn(r: _Reader, node: Node, key_mark: Mark, i: int, what: str) -> Tur
 def _read_targets(r: _Reader, node: Node) -> tuple[StationItem, ...]:
     """``stations:``: stations by coordinates, in the order the mission visits them."""
     items = r.sequence(node, "stations", min_items=1, noun="station")
-    targets: list[StationItem] = []
-    bad = False
-    for i, item in enumerate(items):
-        try:
-            targets.append(
-                _read_station(r, item, item.mark, i, f"stations item {i + 1}", need_at=True)
-            )
-        except _Invalid:
-            bad = True
+    tries = _Tries()
+    targets = tries.each(
+        lambda item, i: _read_station(
+            r, item, item.mark, i, f"stations item {i + 1}", need_at=True
+        ),
+        items,
+    )
     seen: dict[str, StationItem] = {}
     for target in targets:
         if target.id in seen:
-            bad = True
+            tries.failed = True
             r.error(
                 target.mark,
                 f"station id '{target.id}' is used twice (first at line "
                 f"{seen[target.id].mark.line}): give each station its own id",
             )
         seen.setdefault(target.id, target)
-    if bad:
-        raise _Invalid()
+    tries.check()
     return tuple(targets)
 
 
