@@ -42,7 +42,9 @@ def agreement(path: Path, seeds: int, jobs: int) -> dict:
     checked = check_plan(plan)
     prediction = predict_plan(plan, checked, runs=seeds, seed=1)
     nominal = {
-        s.station.id: s.pose_after for s in compile_plan(plan, checked.items) if isinstance(s, WorkStep)
+        s.station.id: s.pose_after
+        for s in compile_plan(plan, checked.items)
+        if isinstance(s, WorkStep)
     }
     with tempfile.TemporaryDirectory() as tmp, cf.ThreadPoolExecutor(jobs) as pool:
         reports = list(pool.map(lambda k: _run(path, k, Path(tmp)), range(1, seeds + 1)))
