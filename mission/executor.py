@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 from typing import Any, Literal
 
-from mission.links import LinkStatus, Outcome, VehicleLink
+from mission.links import Capabilities, LinkStatus, Outcome, VehicleLink
 from mission.plan.compile import (
     CheckStep,
     LegsDownStep,
@@ -43,11 +43,49 @@ from vehicle.legs import LegPosition
 from vehicle.pose import wrap_angle
 from vehicle.status import State
 
-__all__ = ["Executor", "MissionReport", "StationResult", "StopCause"]
+__all__ = [
+    "Executor",
+    "MissionReport",
+    "StationResult",
+    "StopCause",
+    "Verdict",
+    "missing_capability",
+    "verdict",
+]
 
 MIN_MOVE_M = 0.0005  # a remaining line shorter than this is not worth a command
 MIN_TURN_RAD = math.radians(0.2)
-WorkResult = Literal["done", "failed", "skipped"]
+# A station's work: not yet started, done, failed (the robot), or cut off by the operator.
+WorkResult = Literal["pending", "done", "failed", "interrupted"]
+
+
+def missing_capability(plan_name: str, steps: list[Step], capabilities: Capabilities) -> str | None:
+    """Why a vehicle with ``capabilities`` cannot carry out these steps, or None: the
+    same words in process and over the network, said before anything moves."""
+    if any(isinstance(s, CheckStep) for s in steps) and not capabilities.fuses:
+        return (
+            f"{plan_name!r} has landmark checks, which need a controller that fuses "
+            "measurements; this vehicle's does not (the paper's): use the improved "
+            "controller (run --controller improved, or vehicle serve --controller improved)"
+        )
+    return None
+
+
+class Verdict(Enum):
+    """What is known of a station's placement, from the estimate and its uncertainty."""
+
+    WITHIN = "within"  # the estimated placement plus its 95 % radius is inside tolerance
+    UNVERIFIED = "unverified"  # the uncertainty is too large to tell
+    OUTSIDE = "outside"  # the estimated placement itself is beyond the tolerance
+
+
+def verdict(placement_m: float, uncertainty_m: float | None, tolerance_m: float) -> Verdict:
+    """A station's verdict; without an uncertainty nothing can be verified."""
+    if placement_m > tolerance_m:
+        return Verdict.OUTSIDE
+    if uncertainty_m is None or placement_m + uncertainty_m > tolerance_m:
+        return Verdict.UNVERIFIED
+    return Verdict.WITHIN
 
 
 class StopCause(Enum):
@@ -67,9 +105,34 @@ class StationResult:
     id: str
     estimated: tuple[float, float, float] | None = None  # x, y, heading (rad)
     measured: tuple[float, float, float] | None = None
-    work: WorkResult = "skipped"
+    work: WorkResult = "pending"
     time_s: float = 0.0
     planned: tuple[float, float] | None = None  # where the plan puts the station
+    uncertainty_m: float | None = None  # the estimate's 95 % radius when measured
+    tolerance_m: float | None = None
+
+    @property
+    def estimated_placement_m(self) -> float | None:
+        """How far the estimate says the vehicle stood from the planned station."""
+        if self.planned is None or self.estimated is None:
+            return None
+        return math.hypot(self.estimated[0] - self.planned[0], self.estimated[1] - self.planned[1])
+
+    @property
+    def verdict(self) -> Verdict | None:
+        """Within, unverified or outside its tolerance; None before it was reached."""
+        placement = self.estimated_placement_m
+        if placement is None or self.tolerance_m is None:
+            return None
+        return verdict(placement, self.uncertainty_m, self.tolerance_m)
+
+    @property
+    def truth_within(self) -> bool | None:
+        """Simulator only: whether the vehicle really stood within the tolerance."""
+        error = self.placement_error_m
+        if error is None or self.tolerance_m is None:
+            return None
+        return error <= self.tolerance_m
 
     @property
     def placement_error_m(self) -> float | None:
@@ -118,6 +181,13 @@ class StationResult:
             "placement_error_m": None
             if self.placement_error_m is None
             else round(self.placement_error_m, 4),
+            "estimated_placement_m": None
+            if self.estimated_placement_m is None
+            else round(self.estimated_placement_m, 4),
+            "uncertainty_m": None if self.uncertainty_m is None else round(self.uncertainty_m, 4),
+            "tolerance_m": self.tolerance_m,
+            "verdict": None if self.verdict is None else self.verdict.value,
+            "truth_within": self.truth_within,
         }
 
     @staticmethod
@@ -127,15 +197,18 @@ class StationResult:
                 return None
             return (p["x_m"], p["y_m"], math.radians(p["heading_deg"]))
 
+        work = data["work"]
         return StationResult(
             data["id"],
             pose(data["estimated"]),
             pose(data["measured"]),
-            data["work"],
+            "pending" if work == "skipped" else work,  # older run files' word for it
             data.get("time_s", 0.0),
             None
             if data.get("planned") is None
             else (data["planned"]["x_m"], data["planned"]["y_m"]),
+            data.get("uncertainty_m"),
+            data.get("tolerance_m"),
         )
 
 
@@ -151,11 +224,20 @@ class MissionReport:
     cause: StopCause | None = None  # None: completed
     reason: str = ""
     next_step: int = 0
+    tolerance_m: float = 0.0
+
+    @property
+    def unsettled(self) -> list[StationResult]:
+        """The stations that are not known to be done within tolerance: failed, or
+        with a verdict other than ``within``."""
+        return [s for s in self.stations if s.work != "done" or s.verdict is not Verdict.WITHIN]
 
     def to_json(self) -> dict[str, Any]:
         return {
             "plan": self.plan,
             "completed": self.completed,
+            "all_within": self.completed and not self.unsettled,
+            "cause": None if self.cause is None else self.cause.value,
             "stations": [s.to_json() for s in self.stations],
             "duration_s": round(self.duration_s, 1),
             "run_dir": self.run_dir,
@@ -205,6 +287,10 @@ class Executor:
                 truth=status.truth,
                 legs=status.legs,
                 elapsed_s=status.time_s - started_s,
+                unit=self.link.identity.unit,
+                session=self.link.identity.session,
+                pose_known=status.pose_known,
+                covariance=status.covariance,
             )
         )
 
@@ -218,6 +304,13 @@ class Executor:
             results = {k: StationResult.from_json(v) for k, v in checkpoint.stations.items()}
             elapsed_before = checkpoint.elapsed_s
         started_s = self.link.status().time_s - elapsed_before
+        refused = missing_capability(self.plan.name, self.steps, self.link.capabilities)
+        if refused is None and checkpoint is not None:
+            refused = self._vehicle_refusal(checkpoint)
+        if refused is not None:
+            # Nothing moved, and the checkpoint stays as it was for a later resume.
+            self._log("mission_refused", step=start_index, reason=refused)
+            return self._report(results, started_s, False, StopCause.REFUSED, refused, start_index)
         self._log(
             "mission_start" if checkpoint is None else "mission_resume",
             plan=self.plan.name,
@@ -234,7 +327,7 @@ class Executor:
             step = self.steps[index]
             if self.should_stop():
                 return self._interrupted(
-                    index, results, started_s, f"stopped by the operator before step {index}"
+                    index, results, started_s, f"by the operator before step {index}"
                 )
             self._log("step_start", step=index, kind=step.kind, what=step.describe())
             resumed = index == start_index and checkpoint is not None
@@ -246,7 +339,7 @@ class Executor:
                     index,
                     results,
                     started_s,
-                    f"stopped by the operator during step {index} ({step.describe()})",
+                    f"by the operator at step {index} ({step.describe()})",
                 )
             if outcome.kind != "done":
                 return self._stopped(outcome, index, results, started_s)
@@ -258,12 +351,33 @@ class Executor:
         self._log("mission_end", completed=True)
         return report
 
+    def _vehicle_refusal(self, checkpoint: Checkpoint) -> str | None:
+        """Why the vehicle found cannot carry on the checkpoint's run, or None."""
+        identity, status = self.link.identity, self.link.status()
+        if checkpoint.unit and identity.unit != checkpoint.unit:
+            return (
+                f"this is vehicle {identity.unit!r}, the run was on {checkpoint.unit!r}: "
+                "resume it on its own vehicle"
+            )
+        if not status.pose_known:
+            restarted = checkpoint.session and identity.session != checkpoint.session
+            why = "it was restarted since the run stopped, and " if restarted else ""
+            return (
+                f"the vehicle does not know where it stands ({why}its pose is not known): "
+                "re-localise it first, with `trackpilot vehicle set-pose X Y HEADING_DEG` "
+                "from a survey of where it stands, or a landmark check or total-station "
+                "fix; then resume"
+            )
+        return None
+
     def _interrupted(
         self, index: int, results: dict[str, StationResult], started_s: float, why: str
     ) -> MissionReport:
         """Ctrl-C: checkpoint at step ``index`` (resume carries it out) and report."""
         self._checkpoint(index, results, started_s)
-        return self._report(results, started_s, False, StopCause.OPERATOR, why, index)
+        reason = f"interrupted {why}; resume with --resume {self.run.path}"
+        self._log("mission_stopped", step=index, outcome="interrupted", reason=reason)
+        return self._report(results, started_s, False, StopCause.OPERATOR, reason, index)
 
     # --- steps ---------------------------------------------------------------
 
@@ -325,6 +439,7 @@ class Executor:
         station = step.station
         result = results.setdefault(station.id, StationResult(station.id))
         result.planned = (step.pose_after.x_m, step.pose_after.y_m)
+        result.tolerance_m = self.plan.tolerance_m
         status = self.link.status()
         if status.legs is not LegPosition.DOWN:
             return Outcome(
@@ -362,15 +477,20 @@ class Executor:
                 )
                 self._log("work_failed", station=station.id, reason=why)
                 result.time_s = self.link.status().time_s - started
+                result.work = "failed"
                 if self.skip_failed:
-                    result.work = "failed"
                     return Outcome("done", why, self.link.status())
                 return Outcome(
-                    "fault", f"station {station.id}: {why}", self.link.status(), robot=True
+                    "failed", f"station {station.id}: {why}", self.link.status(), robot=True
                 )
             if self.should_stop():
+                result.work = "interrupted"
+                result.time_s = self.link.status().time_s - started
                 return Outcome("stopped", "stopped by the operator during work", self.link.status())
             status = self.link.wait(min(1.0, max(0.05, station.duration_s / 20)))
+            if self.link.lost():
+                # The vehicle's time stands still without it: the robot's clock too.
+                return Outcome("link_lost", "the vehicle stopped answering during work", status)
             if status.state in (State.ESTOPPED, State.FAULT):
                 return Outcome(
                     "estop" if status.state is State.ESTOPPED else "fault",
@@ -388,7 +508,7 @@ class Executor:
             measurements = self.robot.sight([lm for lm in landmarks if lm is not None], status)
         except SightingFailed as exc:
             return Outcome(
-                "fault", f"{what}: the robot could not measure: {exc}", status, robot=True
+                "failed", f"{what}: the robot could not measure: {exc}", status, robot=True
             )
         outcome = self.link.execute(Fix(tuple(measurements)))
         after = self.link.status()
@@ -411,6 +531,8 @@ class Executor:
 
     def _measure_only(self, result: StationResult, status: LinkStatus) -> None:
         result.estimated = (status.x_m, status.y_m, status.heading_rad)
+        cov = status.covariance
+        result.uncertainty_m = None if cov is None else cov.radius95_m
         truth = status.truth
         result.measured = None if truth is None else (truth.x_m, truth.y_m, truth.heading_rad)
 
@@ -464,6 +586,7 @@ class Executor:
             cause,
             reason,
             next_step,
+            self.plan.tolerance_m,
         )
         self.run.write_report(report.to_json())
         return report

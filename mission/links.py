@@ -16,22 +16,26 @@ import numpy as np
 
 from vehicle import Controller, EStop, Reset, Stop
 from vehicle.commands import Command
+from vehicle.params import ControllerParams
 from vehicle.protocol import VehicleStatus
 from vehicle.runtime import Runtime, SimClock
 from vehicle.sim.model import PhysicalVehicle
 from vehicle.status import Event, EventKind, State, Status
 
 __all__ = [
+    "Capabilities",
     "InProcessLink",
     "LinkLost",
     "LinkStatus",
     "Outcome",
     "OutcomeKind",
     "StepSample",
+    "VehicleIdentity",
     "VehicleLink",
 ]
 
-OutcomeKind = Literal["done", "refused", "estop", "fault", "stopped", "link_lost"]
+# "failed": the robot's, at a station or a check (the vehicle's own end is never that).
+OutcomeKind = Literal["done", "refused", "estop", "fault", "failed", "stopped", "link_lost"]
 
 
 class StepSample(NamedTuple):
@@ -54,6 +58,7 @@ class StepSample(NamedTuple):
     right_volts: float
     gyro_rate_radps: float
     gyro_bias_radps: float
+    uncertainty_m: float  # the estimate's 95 % radius (PoseCovariance.radius95_m)
 
 
 SampleObserver = Callable[[StepSample], None]
@@ -78,6 +83,34 @@ class Outcome:
 
 
 Progress = Callable[[LinkStatus], None]
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleIdentity:
+    """Which vehicle a link reaches: its unit, and the session of its current start
+    (a new session: the vehicle was restarted since)."""
+
+    unit: str
+    session: str
+
+
+@dataclass(frozen=True, slots=True)
+class Capabilities:
+    """What the vehicle's controller can do: a plan needing more is refused at once."""
+
+    holds_line: bool = False  # it holds a line's planned line (Line.reference)
+    fuses: bool = False  # it fuses fixes: landmark checks, a total station
+
+    @staticmethod
+    def from_json(data: object) -> Capabilities:
+        if not isinstance(data, dict):
+            return Capabilities()
+        return Capabilities(data.get("holds_line") is True, data.get("fuses") is True)
+
+    @staticmethod
+    def of(params: ControllerParams) -> Capabilities:
+        improved = params.improved
+        return Capabilities(improved.holds_line, improved.fusion is not None)
 
 
 @dataclass(frozen=True, slots=True)
@@ -184,11 +217,27 @@ class VehicleLink(Protocol):
         (``Line.reference``) and so takes every move re-planned from its estimate."""
         ...
 
+    @property
+    def capabilities(self) -> Capabilities:
+        """What the vehicle's controller can do."""
+        ...
+
+    @property
+    def identity(self) -> VehicleIdentity:
+        """Which vehicle this is, in which session."""
+        ...
+
     def wait(self, seconds: float) -> LinkStatus:
         """Let ``seconds`` of the vehicle's time pass (while the robot works)."""
         ...
 
-    def estop(self) -> None: ...
+    def lost(self) -> bool:
+        """Whether the vehicle has stopped answering."""
+        ...
+
+    def estop(self) -> LinkStatus | None:
+        """E-stop; the status at the moment the vehicle took it, when known."""
+        ...
 
     def reset(self) -> str | None:
         """Reset a latched stop; the reason when refused."""
@@ -212,6 +261,9 @@ class InProcessLink:
     sample_observers: list[SampleObserver] = field(default_factory=list)
     max_command_s: float = MAX_COMMAND_S
     realtime: bool = False  # pace the simulated clock to the wall clock
+    # The simulated vehicle lives in the run's process; a resumed run restores it from
+    # the checkpoint, session and all, as a vehicle that stood still in between.
+    identity: VehicleIdentity = VehicleIdentity("simulated", "in-process")
 
     def __post_init__(self) -> None:
         self._wall0: float | None = None
@@ -227,6 +279,10 @@ class InProcessLink:
     @property
     def holds_line(self) -> bool:
         return self.controller.params.improved.holds_line
+
+    @property
+    def capabilities(self) -> Capabilities:
+        return Capabilities.of(self.controller.params)
 
     @staticmethod
     def simulated(seed: int, *, profile_seed: int | None = None) -> InProcessLink:
@@ -284,6 +340,7 @@ class InProcessLink:
             out.right_volts,
             status.gyro_rate_radps,
             status.gyro_bias_radps,
+            math.nan if status.covariance is None else status.covariance.radius95_m,
         )
 
     def observe(self, observer: SampleObserver) -> None:
@@ -335,6 +392,9 @@ class InProcessLink:
     def _lost(self) -> bool:
         return False
 
+    def lost(self) -> bool:
+        return False
+
     def _settled(self) -> LinkStatus:
         return self.status()
 
@@ -344,9 +404,10 @@ class InProcessLink:
             self._tick()
         return self.status()
 
-    def estop(self) -> None:
+    def estop(self) -> LinkStatus | None:
         self.runtime.submit(EStop())
         self._tick()
+        return self.status()
 
     def reset(self) -> str | None:
         self._tick()  # the controller judges a reset by its latest reading of the circuit

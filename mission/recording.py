@@ -51,6 +51,7 @@ SIGNALS = (
     ("signals/heading/true", "heading_true"),
     ("signals/gyro/rate", "gyro_rate"),
     ("signals/gyro/bias", "gyro_bias"),
+    ("signals/uncertainty", "uncertainty"),
 )
 
 #: The entity paths a recording holds (documented in docs/recording.md).
@@ -78,6 +79,7 @@ ENTITY_PATHS = {
     "signals/heading/true": "true (simulated) heading, degrees",
     "signals/gyro/rate": "drift-compensated gyro rate, °/s",
     "signals/gyro/bias": "gyro bias estimate, °/s",
+    "signals/uncertainty": "the estimate's 95 % position radius (from its covariance), m",
     "events": "commands, legs, robot work, e-stops, faults (text log)",
 }
 
@@ -119,6 +121,7 @@ def blueprint() -> rrb.Blueprint:
         rrb.TimeSeriesView(origin="signals/valves", name="Valves (V)"),
         rrb.TimeSeriesView(origin="signals/heading", name="Heading: estimate and truth (°)"),
         rrb.TimeSeriesView(origin="signals/gyro", name="Gyro rate and bias (°/s)"),
+        rrb.TimeSeriesView(origin="signals/uncertainty", name="Estimate's 95 % radius (m)"),
     )
     layout = rrb.Blueprint(
         rrb.Horizontal(
@@ -350,6 +353,7 @@ class Recorder:
             "heading_true": degrees(a[:, 6]),
             "gyro_rate": degrees(a[:, 13]),
             "gyro_bias": degrees(a[:, 14]),
+            "uncertainty": a[:, 15],
         }
         for path, key in SIGNALS:
             if key == "heading_true" and not has_truth:

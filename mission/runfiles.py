@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from vehicle.legs import LegPosition
-from vehicle.pose import Pose
+from vehicle.pose import Pose, PoseCovariance
 
 __all__ = [
     "Checkpoint",
@@ -130,6 +130,10 @@ class Checkpoint:
     truth: Pose | None  # the simulator's, when the vehicle is simulated
     legs: LegPosition
     elapsed_s: float = 0.0
+    unit: str = ""  # the vehicle of the run, and the session it was in
+    session: str = ""
+    pose_known: bool = True
+    covariance: PoseCovariance | None = None  # the estimate's
 
     def to_json(self) -> dict[str, Any]:
         def xyh(pose: Pose | None) -> list[float] | None:
@@ -144,12 +148,17 @@ class Checkpoint:
             "truth": xyh(self.truth),
             "legs": self.legs.value,
             "elapsed_s": self.elapsed_s,
+            "unit": self.unit,
+            "session": self.session,
+            "pose_known": self.pose_known,
+            "covariance": None if self.covariance is None else list(self.covariance),
         }
 
     @staticmethod
     def from_json(data: dict[str, Any]) -> Checkpoint:
         """Read ``checkpoint.json`` (KeyError, TypeError or ValueError when damaged)."""
         truth = data.get("truth")
+        cov = data.get("covariance")
         return Checkpoint(
             plan_hash=str(data["plan_hash"]),
             plan_name=str(data.get("plan_name", "")),
@@ -159,6 +168,10 @@ class Checkpoint:
             truth=None if not truth else Pose(*map(float, truth)),
             legs=LegPosition(data.get("legs", "between")),
             elapsed_s=float(data.get("elapsed_s", 0.0)),
+            unit=str(data.get("unit", "")),
+            session=str(data.get("session", "")),
+            pose_known=data.get("pose_known") is not False,
+            covariance=None if not cov else PoseCovariance(*map(float, cov)),
         )
 
 

@@ -15,29 +15,49 @@ from collections.abc import Callable
 from typing import Any
 
 from mission.links import (
+    Capabilities,
     LinkEvent,
     LinkStatus,
     Outcome,
     Progress,
     SampleObserver,
     StepSample,
+    VehicleIdentity,
     follow,
 )
 from vehicle.commands import Command, EStop, Stop
-from vehicle.pose import Pose
+from vehicle.pose import Pose, PoseCovariance
 from vehicle.protocol import (
     MAX_LINE_BYTES,
+    PROTOCOL_VERSION,
     ProtocolError,
     decode_status,
     encode_command,
     encode_line,
 )
+from vehicle.server import TELEMETRY_COLUMNS
 from vehicle.status import EventKind
 
-__all__ = ["TcpLink", "parse_address"]
+__all__ = ["ControlRefused", "TcpLink", "VehicleIdentity", "parse_address", "sample_of_row"]
 
 HEARTBEAT_S = 0.2
 SILENCE_S = 3.0  # no message from the vehicle for this long: the link is lost
+
+
+class ControlRefused(Exception):
+    """Another client holds control of the vehicle; the message names it."""
+
+
+def sample_of_row(row: list[float | None]) -> StepSample:
+    """A telemetry row (vehicle.server.TELEMETRY_COLUMNS) as the recorder's sample."""
+    v = [math.nan if x is None else float(x) for x in row]
+    if len(v) != len(TELEMETRY_COLUMNS):
+        raise ValueError(f"a telemetry row has {len(TELEMETRY_COLUMNS)} columns")
+    t, x, y, h, cxx, cxy, cyy, chh, tx, ty, th = v[:11]
+    cov = PoseCovariance(cxx, cxy, cyy, chh)
+    radius = math.nan if math.isnan(cxx) else cov.radius95_m
+    lo, ro, ls, rs, lv, rv, rate, bias = v[11:]
+    return StepSample(t, x, y, h, tx, ty, th, lo, ro, ls, rs, lv, rv, rate, bias, radius)
 
 
 def parse_address(text: str) -> tuple[str, int]:
@@ -55,10 +75,17 @@ class TcpLink:
     """A connection to ``trackpilot vehicle serve``."""
 
     def __init__(
-        self, sock: socket.socket, simulated: bool = False, holds_line: bool = False
+        self,
+        sock: socket.socket,
+        simulated: bool = False,
+        capabilities: Capabilities | None = None,
+        identity: VehicleIdentity | None = None,
     ) -> None:
         self.simulated = simulated
-        self.holds_line = holds_line  # the served controller holds a line's reference
+        self.capabilities = capabilities or Capabilities()
+        self.identity = identity or VehicleIdentity("unnamed", "")
+        self._telemetry = False  # samples come from the telemetry, not the status
+        self._holding = False
         # Called (in the reader thread) with every status message's sample: the recorder.
         self._observers: list[SampleObserver] = []
         self._sock = sock
@@ -66,6 +93,7 @@ class TcpLink:
         self._command_id: int | None = None
         self._replies: queue.SimpleQueue[dict[str, Any]] = queue.SimpleQueue()
         self._status: LinkStatus | None = None  # the latest status message, decoded
+        self.controlled_by: str | None = None  # who holds control, as the status says
         self._last_heard = time.monotonic()
         self._send_lock = threading.Lock()
         self._next_id = 0
@@ -74,15 +102,32 @@ class TcpLink:
         self._reader = threading.Thread(target=self._read_loop, daemon=True)
         self._beater = threading.Thread(target=self._heartbeat_loop, daemon=True)
 
+    @property
+    def holds_line(self) -> bool:
+        return self.capabilities.holds_line
+
     @staticmethod
     def connect(
-        host: str, port: int, *, secret: bytes | None = None, timeout_s: float = 5.0
+        host: str,
+        port: int,
+        *,
+        secret: bytes | None = None,
+        timeout_s: float = 5.0,
+        holder: str | None = None,
+        telemetry: bool = False,
     ) -> TcpLink:
+        """Connect and authenticate; with ``holder``, take control under that name
+        (ControlRefused naming who holds it); with ``telemetry``, every step's sample."""
         sock = socket.create_connection((host, port), timeout=timeout_s)
         reader = sock.makefile("rb")
         hello = json.loads(reader.readline(MAX_LINE_BYTES + 1) or b"{}")
-        if hello.get("type") != "hello":
+        if not isinstance(hello, dict) or hello.get("type") != "hello":
             raise ValueError("the peer is not a trackpilot vehicle")
+        if hello.get("protocol") != PROTOCOL_VERSION:
+            raise ValueError(
+                f"the vehicle speaks protocol {hello.get('protocol')}, this trackpilot "
+                f"{PROTOCOL_VERSION}: update the one that is older"
+            )
         auth: dict[str, Any] = {"type": "auth"}
         if hello.get("auth") == "hmac-sha256":
             if not secret:
@@ -94,10 +139,12 @@ class TcpLink:
             raise ValueError(f"the vehicle refused the connection: {reply.get('reason')}")
         reader.close()
         sock.settimeout(0.5)
+        vehicle = hello.get("vehicle") or {}
         link = TcpLink(
             sock,
             simulated=bool(hello.get("simulated")),
-            holds_line=hello.get("holds_line") is True,
+            capabilities=Capabilities.from_json(hello.get("capabilities")),
+            identity=VehicleIdentity(str(vehicle.get("unit")), str(vehicle.get("session"))),
         )
         link._reader.start()
         link._beater.start()
@@ -108,7 +155,22 @@ class TcpLink:
         if link._status is None:
             link.close()
             raise ValueError("the vehicle sent no status: is its controller running?")
+        if telemetry:
+            link._telemetry = True
+            link._request({"type": "subscribe", "telemetry": True})
+        if holder is not None:
+            reply = link._request({"type": "acquire", "holder": holder})
+            if reply.get("type") != "accepted":
+                link.close()
+                raise ControlRefused(str(reply.get("reason")))
+            link._holding = True
         return link
+
+    def release(self) -> None:
+        """Give control back (the hand controls, after their move)."""
+        if self._holding:
+            self._request({"type": "release"})
+            self._holding = False
 
     # --- plumbing --------------------------------------------------------------
 
@@ -144,14 +206,22 @@ class TcpLink:
                     # A status without a pose (the vehicle not yet stepped) is skipped.
                     with contextlib.suppress(ProtocolError):
                         self._status = status = decode_status(message)
-                        sample = self._sample(status)
-                        for observer in self._observers:
-                            observer(sample)
+                        self.controlled_by = message.get("controlled_by")
+                        if not self._telemetry:
+                            self._notify(self._sample(status))
+                elif kind == "telemetry":
+                    for row in message.get("rows") or ():
+                        with contextlib.suppress(TypeError, ValueError):
+                            self._notify(sample_of_row(row))
                 elif kind == "event":
                     self._event_queue.put(message)
                 elif kind in ("accepted", "refused", "error"):
                     self._replies.put(message)
         self._closed.set()
+
+    def _notify(self, sample: StepSample) -> None:
+        for observer in self._observers:
+            observer(sample)
 
     def _heartbeat_loop(self) -> None:
         while not self._closed.wait(HEARTBEAT_S):
@@ -183,6 +253,9 @@ class TcpLink:
 
     def _lost(self) -> bool:
         return self._closed.is_set() or time.monotonic() - self._last_heard > SILENCE_S
+
+    def lost(self) -> bool:
+        return self._lost()
 
     # --- VehicleLink -------------------------------------------------------------
 
@@ -236,9 +309,13 @@ class TcpLink:
             time.sleep(0.02)
         return self.status()
 
-    def estop(self) -> None:
-        self._request({"type": "estop", "command": encode_command(EStop())})
+    def estop(self) -> LinkStatus | None:
+        """E-stop; the vehicle's status at the moment it took the stop."""
+        reply = self._request({"type": "estop", "command": encode_command(EStop())})
         self._settle()
+        with contextlib.suppress(ProtocolError, TypeError):
+            return decode_status(reply["status"])
+        return None
 
     def reset(self) -> str | None:
         reply = self._request({"type": "reset"})
@@ -255,8 +332,8 @@ class TcpLink:
 
     @staticmethod
     def _sample(status: LinkStatus) -> StepSample:
-        # Over the network: one sample per status message (every 0.25 s), with what
-        # the message carries; orders, volts and the gyro are not in it.
+        # Without the telemetry: one sample per status message (every 0.25 s), with
+        # what the message carries; orders, volts and the gyro are not in it.
         nan = math.nan
         truth = status.truth
         return StepSample(
@@ -275,6 +352,7 @@ class TcpLink:
             nan,
             nan,
             nan,
+            nan if status.covariance is None else status.covariance.radius95_m,
         )
 
     def place_simulated(self, pose: Pose) -> str | None:
@@ -289,6 +367,8 @@ class TcpLink:
         return self._request(message)
 
     def close(self) -> None:
+        if not self._closed.is_set():
+            self.release()
         self._closed.set()
         with contextlib.suppress(OSError):
             self._sock.close()

@@ -11,7 +11,7 @@ from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from mission.links import InProcessLink, VehicleLink
+from mission.links import InProcessLink, VehicleIdentity, VehicleLink
 from mission.plan.model import Plan
 from mission.runfiles import Checkpoint, RunMeta
 from vehicle import Controller, SetPose
@@ -120,12 +120,17 @@ def open_simulated(
         calibration=calibration,
     )
     if checkpoint is None:
-        return link_at(plan.start.pose)
+        link = link_at(plan.start.pose)
+        link.identity = VehicleIdentity(link.identity.unit, f"{plan.name}:{seed}")
+        return link
     truth = checkpoint.truth or plan.start.pose
     link = link_at(truth, resumes=resumes)
+    link.identity = VehicleIdentity(checkpoint.unit or link.identity.unit, checkpoint.session)
     link.vehicle.place(truth, legs_down=checkpoint.legs is not LegPosition.UP)
     link.runtime.tick()
-    link.execute(SetPose(checkpoint.estimated))
+    if checkpoint.pose_known:
+        # It knew its pose when the run stopped, and it has stood still since.
+        link.execute(SetPose(checkpoint.estimated, checkpoint.covariance))
     return link
 
 
@@ -153,7 +158,7 @@ def open_vehicle(
         )
     if not address.startswith("tcp://"):
         raise VehicleOpenError(f"--vehicle must be 'sim' or tcp://HOST:PORT, not {address!r}")
-    from mission.tcp_link import TcpLink, parse_address
+    from mission.tcp_link import ControlRefused, TcpLink, parse_address
 
     try:
         host, port = parse_address(address)
@@ -164,7 +169,11 @@ def open_vehicle(
     except OSError as exc:
         raise VehicleOpenError(f"cannot read the secret file {secret_file}: {exc}") from None
     try:
-        link = TcpLink.connect(host, port, secret=secret)
+        link = TcpLink.connect(
+            host, port, secret=secret, holder=f"trackpilot run {plan.name!r}", telemetry=True
+        )
+    except ControlRefused as exc:
+        raise VehicleOpenError(f"the vehicle at {address} is not free: {exc}") from None
     except (OSError, ValueError) as exc:
         message = f"cannot reach the vehicle at {address}: {exc}"
         raise VehicleOpenError(message, unreachable=True) from None

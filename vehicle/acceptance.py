@@ -13,9 +13,16 @@ from dataclasses import dataclass
 from vehicle.commands import Command, EStop, Fix, Line, Reset, SetPose, Stop, Turn
 from vehicle.fusion import check_measurement
 from vehicle.legs import LegPosition
+from vehicle.pose import Pose
 from vehicle.status import State
 
-__all__ = ["ControllerView", "refusal"]
+__all__ = ["MAX_COORDINATE_M", "MAX_LINE_M", "MAX_RADIUS_M", "ControllerView", "refusal"]
+
+# Beyond these a value is a mistake, not a move: one line across a site, one
+# revolution, a curve no wider than a hall; coordinates within 10 km of the origin.
+MAX_LINE_M = 200.0
+MAX_RADIUS_M = 100.0
+MAX_COORDINATE_M = 10_000.0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -48,15 +55,30 @@ def refusal(command: Command, view: ControllerView) -> str | None:
     if busy is not None:
         return busy
     match command:
-        case Line(distance_m=d):
+        case Line(distance_m=d, reference=ref):
             if not (math.isfinite(d) and d != 0.0):
                 return "a line needs a finite, non-zero distance"
+            if abs(d) > MAX_LINE_M:
+                return f"a line of {d:.1f} m is longer than {MAX_LINE_M:.0f} m: split it"
+            if ref is not None and (why := _pose_refusal(ref)) is not None:
+                return f"the line's reference: {why}"
             return _legs_refusal(view)
         case Turn():
             return _turn_refusal(command, view) or _legs_refusal(view)
         case SetPose(pose=pose):
-            if not all(math.isfinite(v) for v in (pose.x_m, pose.y_m, pose.heading_rad)):
-                return "a pose needs finite coordinates"
+            return _pose_refusal(pose)
+    return None
+
+
+def _pose_refusal(pose: Pose) -> str | None:
+    if not all(math.isfinite(v) for v in (pose.x_m, pose.y_m, pose.heading_rad)):
+        return "a pose needs finite coordinates"
+    if max(abs(pose.x_m), abs(pose.y_m)) > MAX_COORDINATE_M:
+        return (
+            f"a pose more than {MAX_COORDINATE_M / 1000:.0f} km from the site's origin is a mistake"
+        )
+    if abs(pose.heading_rad) > 2.0 * math.pi:
+        return "a heading beyond one revolution is a mistake: give it within ±2π rad"
     return None
 
 
@@ -100,8 +122,13 @@ def _turn_refusal(turn: Turn, view: ControllerView) -> str | None:
     radius = turn.radius_m
     if not math.isfinite(turn.angle_rad) or turn.angle_rad == 0.0:
         return "a turn needs a finite, non-zero angle"
+    if abs(turn.angle_rad) > 2.0 * math.pi:
+        turns = abs(turn.angle_rad) / (2.0 * math.pi)
+        return f"a turn of {turns:.1f} revolutions is refused: at most one revolution (2π rad)"
     if radius is not None and not (math.isfinite(radius) and radius > 0.0):
         return "a turn radius must be a positive number of metres"
+    if radius is not None and radius > MAX_RADIUS_M:
+        return f"a turn radius of {radius:.0f} m is beyond {MAX_RADIUS_M:.0f} m: drive a line"
     if radius is not None and radius < 0.5 * view.track_distance_m:
         return "a turn radius below half the track distance would turn a track backwards"
     return None

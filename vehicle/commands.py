@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass
 
 from vehicle.fusion import Measurement
-from vehicle.pose import Pose
+from vehicle.pose import Pose, PoseCovariance
 
 __all__ = [
     "Command",
@@ -65,9 +65,11 @@ class LegsUp:
 
 @dataclass(frozen=True, slots=True)
 class SetPose:
-    """Set the estimated pose: the operator's start pose, or a recalibration."""
+    """Set the estimated pose: the operator's start pose, or a recalibration; with its
+    uncertainty when it is known (a resumed run's), else the start pose's."""
 
     pose: Pose
+    covariance: PoseCovariance | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -37,9 +37,9 @@ from vehicle.io import Outputs, Readings
 from vehicle.legs import LegPosition, LegsController, leg_position
 from vehicle.motion import CurveMove, TrackOrders
 from vehicle.moving import ActiveMove
-from vehicle.params import ControllerParams
+from vehicle.params import ControllerParams, FusionParams
 from vehicle.plausibility import SensorChecks
-from vehicle.pose import Pose, wrap_angle
+from vehicle.pose import Pose, PoseCovariance, wrap_angle
 from vehicle.regulator import IncrementalPI
 from vehicle.slack import SlackTakeUp
 from vehicle.status import (
@@ -68,8 +68,12 @@ class Controller:
         self._pose_reset = True  # the estimate was set (not integrated) since the last step
         self._gyro = Gyro(p.gyro, p.nominal_period_s)
         self._estimator = PoseEstimator(pose)
-        fusion = p.improved.fusion
-        self._fusion = FixFusion(fusion, self._estimator.pose) if fusion is not None else None
+        # The filter follows the dead reckoning in every controller, for the estimate's
+        # covariance; only a controller with fusion configured takes measurements.
+        self._fuses = p.improved.fusion is not None
+        self._fusion = FixFusion(
+            p.improved.fusion or FusionParams(), self._estimator.pose, known=pose is not None
+        )
         self._time_s = 0.0
         self._takeup = SlackTakeUp(p.improved, p.stopped_speed_mps, p.stopped_hold_s)
         self._checks = SensorChecks(p.checks, p.geometry.track_distance_m)
@@ -106,6 +110,12 @@ class Controller:
         return self._estimator.pose
 
     @property
+    def pose_known(self) -> bool:
+        """Whether the estimate is known: set by the operator, or fixed by measurements
+        (at power-up the controller does not know where it stands)."""
+        return self._fusion.pose_known
+
+    @property
     def slack_known(self) -> bool:
         """Whether the tracks' gaps are known (taken up, or no slack configured)."""
         return self._takeup.known
@@ -123,7 +133,7 @@ class Controller:
             estop_closed=self._estop_closed,
             legs=self._legs_position,
             busy_with=describe(self._command),
-            fuses=self._fusion is not None,
+            fuses=self._fuses,
             track_distance_m=self.params.geometry.track_distance_m,
         )
 
@@ -142,12 +152,11 @@ class Controller:
                 self._request_stop()
             case Reset():
                 self._reset()
-            case SetPose(pose=pose):
-                self._set_pose(pose)
+            case SetPose(pose=pose, covariance=cov):
+                self._set_pose(pose, cov)
                 self._pending.append(Event(EventKind.DONE, "pose set", command))
             case Fix():
-                assert self._fusion is not None  # acceptance refuses fixes otherwise
-                self._fusion.take(command)
+                self._fusion.take(command)  # acceptance refuses fixes without fusion
             case LegsDown() | LegsUp():
                 self._begin(command, State.LEGS_MOVING)
                 down = isinstance(command, LegsDown)
@@ -155,11 +164,10 @@ class Controller:
             case Line() | Turn():
                 self._begin_move(command)
 
-    def _set_pose(self, pose: Pose) -> None:
+    def _set_pose(self, pose: Pose, covariance: PoseCovariance | None = None) -> None:
         self._estimator.set_pose(pose)
         self._pose_reset = True
-        if self._fusion is not None:
-            self._fusion.reset(pose, self._time_s)
+        self._fusion.reset(pose, self._time_s, covariance)
 
     def _begin_move(self, command: Line | Turn) -> None:
         self._begin(command, State.MOVING)
@@ -218,13 +226,13 @@ class Controller:
         before = self._estimator.pose_unwrapped
         odometry = self._dead_reckon(left.delta_m, right.delta_m, gyro, dt_s)
         self._time_s += dt_s
-        if self._fusion is not None:
-            curve = odometry.mode is not DeadReckoningMode.LINE
-            after = self._estimator.pose_unwrapped
-            fused = self._fusion.step(before, after, dt_s, readings.fixes, events, curve=curve)
-            if fused is not None:
-                self._estimator.set_pose(fused)
-                self._pose_reset = True
+        curve = odometry.mode is not DeadReckoningMode.LINE
+        after = self._estimator.pose_unwrapped
+        read = readings.fixes if self._fuses else ()
+        fused = self._fusion.step(before, after, dt_s, read, events, curve=curve)
+        if fused is not None:
+            self._estimator.set_pose(fused)
+            self._pose_reset = True
         if self._state is State.MOVING:
             self._step_move(left.speed_mps, right.speed_mps, rate, dt_s, events)
         elif self._state is State.LEGS_MOVING:
@@ -242,7 +250,9 @@ class Controller:
             legs=self._legs_position,
             command=self._command,
             faults=tuple(self._faults),
-            position_sigma_m=None if self._fusion is None else self._fusion.position_sigma_m,
+            position_sigma_m=self._fusion.position_sigma_m if self._fuses else None,
+            covariance=self._fusion.covariance,
+            pose_known=self._fusion.pose_known,
             odometry=odometry,
         )
         return StepResult(outputs, status, tuple(events))

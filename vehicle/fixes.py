@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from vehicle.commands import Fix
 from vehicle.fusion import Measurement, PoseFilter
 from vehicle.params import FusionParams
-from vehicle.pose import Pose
+from vehicle.pose import Pose, PoseCovariance
 from vehicle.status import Event, EventKind
 
 __all__ = ["FixFusion"]
@@ -24,18 +24,25 @@ __all__ = ["FixFusion"]
 class FixFusion:
     """The filter, the measurements waiting for it and the fixes waiting for an answer."""
 
-    def __init__(self, params: FusionParams, pose: Pose) -> None:
-        self._filter = PoseFilter(params, pose)
+    def __init__(self, params: FusionParams, pose: Pose, *, known: bool = True) -> None:
+        self._params = params
+        self._filter = PoseFilter(params, pose, known=known)
         self._measurements: list[Measurement] = []
         self._fixes: list[Fix] = []
+        self.pose_known = known
 
     @property
     def position_sigma_m(self) -> float:
         return self._filter.position_sigma_m
 
-    def reset(self, pose: Pose, time_s: float) -> None:
+    @property
+    def covariance(self) -> PoseCovariance:
+        return self._filter.covariance
+
+    def reset(self, pose: Pose, time_s: float, covariance: PoseCovariance | None = None) -> None:
         """The estimate was set (the operator's start pose): the filter starts there."""
-        self._filter.reset(pose, time_s)
+        self._filter.reset(pose, time_s, covariance=covariance)
+        self.pose_known = True
 
     def take(self, fix: Fix) -> None:
         self._measurements.extend(fix.measurements)
@@ -68,6 +75,14 @@ class FixFusion:
             else:
                 events.append(Event(EventKind.FIX_REJECTED, result.detail))
         fused = filt.pose
+        if used and not self.pose_known:
+            # Measurements may tell a vehicle where it stands: once they pin down both
+            # its position and its heading.
+            cov = filt.covariance
+            self.pose_known = (
+                filt.position_sigma_m <= self._params.known_sigma_m
+                and math.sqrt(cov.heading_rad2) <= self._params.known_sigma_rad
+            )
         moved_m = math.hypot(fused.x_m - start.x_m, fused.y_m - start.y_m)
         for fix in self._fixes:
             events.append(

@@ -34,7 +34,7 @@ from dataclasses import astuple, dataclass
 import numpy as np
 
 from vehicle.params import FusionParams
-from vehicle.pose import Pose, wrap_angle
+from vehicle.pose import Pose, PoseCovariance, wrap_angle
 
 __all__ = [
     "FaceSighting",
@@ -144,17 +144,32 @@ class _Step:
 class PoseFilter:
     """EKF over ``(x, y, Ω, b)`` with latency compensation (see the module docstring)."""
 
-    def __init__(self, params: FusionParams, pose: Pose) -> None:
+    def __init__(self, params: FusionParams, pose: Pose, *, known: bool = True) -> None:
         self._p = params
-        self.reset(pose, 0.0)
+        self.reset(pose, 0.0, known=known)
 
-    def reset(self, pose: Pose, time_s: float) -> None:
-        """Start again from ``pose`` (the operator's start pose): its own uncertainty."""
+    def reset(
+        self,
+        pose: Pose,
+        time_s: float,
+        *,
+        known: bool = True,
+        covariance: PoseCovariance | None = None,
+    ) -> None:
+        """Start again from ``pose`` (the operator's start pose): its own uncertainty,
+        or, when ``pose`` is only a placeholder, the unknown pose's."""
         p = self._p
         self._mean = np.array([pose.x_m, pose.y_m, pose.heading_rad, 0.0])
-        self._cov = np.diag(
-            [p.start_sigma_m**2, p.start_sigma_m**2, p.start_sigma_rad**2, p.bias_sigma_radps**2]
-        )
+        sigma_m = p.start_sigma_m if known else p.unknown_sigma_m
+        sigma_rad = p.start_sigma_rad if known else p.unknown_sigma_rad
+        self._cov = np.diag([sigma_m**2, sigma_m**2, sigma_rad**2, p.bias_sigma_radps**2])
+        if covariance is not None:
+            c = covariance
+            self._cov[:3, :3] = [
+                [c.xx_m2, c.xy_m2, 0.0],
+                [c.xy_m2, c.yy_m2, 0.0],
+                [0, 0, c.heading_rad2],
+            ]
         self._time_s = time_s
         # (time, mean, cov) after each step, and the steps: the past to go back to.
         self._history: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
@@ -170,6 +185,12 @@ class PoseFilter:
     def position_sigma_m(self) -> float:
         """1σ of the position: the square root of the larger eigenvalue of its covariance."""
         return float(math.sqrt(max(np.linalg.eigvalsh(self._cov[:2, :2]))))
+
+    @property
+    def covariance(self) -> PoseCovariance:
+        """The pose's covariance (position and heading)."""
+        c = self._cov
+        return PoseCovariance(float(c[0, 0]), float(c[0, 1]), float(c[1, 1]), float(c[2, 2]))
 
     def predict(self, before: Pose, after: Pose, dt_s: float, *, curve: bool) -> None:
         """One period of dead reckoning: the estimator moved from ``before`` to ``after``."""

@@ -223,6 +223,13 @@ class FusionParams:
 
     start_sigma_m: float = 0.002  # the operator's start pose, 1σ per axis
     start_sigma_rad: float = math.radians(0.1)
+    # At power-up nobody has told the controller where it stands: its estimate is a
+    # placeholder with this uncertainty until a set pose, or measurements bring the
+    # position and heading under ``known_sigma_m`` and ``known_sigma_rad`` (1σ).
+    unknown_sigma_m: float = 100.0
+    unknown_sigma_rad: float = math.pi
+    known_sigma_m: float = 0.05
+    known_sigma_rad: float = math.radians(1.0)
     bias_sigma_radps: float = math.radians(0.01)  # residual bias after the estimate at rest
     bias_walk_var_radps2_per_s: float = math.radians(0.002) ** 2  # bias instability
     line_along_var_m2_per_m: float = 0.003**2  # 0.3 % of the wheel diameter

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["Pose", "wrap_angle", "wrap_angles"]
+__all__ = ["CHI2_2D_95", "Pose", "PoseCovariance", "wrap_angle", "wrap_angles"]
 
 
 def wrap_angle(angle_rad: float) -> float:
@@ -39,3 +40,24 @@ class Pose:
     def wrapped(self) -> Pose:
         """The same pose with its heading in (-π, π]."""
         return Pose(self.x_m, self.y_m, wrap_angle(self.heading_rad))
+
+
+# chi-square with two degrees of freedom at 95 %: the circle holding 95 % of the
+# position's probability along its worse axis is sqrt(5.991 * largest eigenvalue).
+CHI2_2D_95 = 5.991
+
+
+class PoseCovariance(NamedTuple):
+    """The estimate's uncertainty: the position's covariance and the heading's variance."""
+
+    xx_m2: float
+    xy_m2: float
+    yy_m2: float
+    heading_rad2: float
+
+    @property
+    def radius95_m(self) -> float:
+        """The radius holding the position with 95 % probability along its worse axis."""
+        half = 0.5 * (self.xx_m2 + self.yy_m2)
+        spread = math.hypot(0.5 * (self.xx_m2 - self.yy_m2), self.xy_m2)
+        return math.sqrt(CHI2_2D_95 * max(0.0, half + spread))

@@ -21,7 +21,7 @@ from vehicle.commands import (
 )
 from vehicle.fusion import FaceSighting, MarkSighting, Measurement, PositionFix
 from vehicle.legs import LegPosition
-from vehicle.pose import Pose
+from vehicle.pose import Pose, PoseCovariance
 from vehicle.status import Fault, State, Status
 
 __all__ = [
@@ -36,7 +36,7 @@ __all__ = [
     "encode_status",
 ]
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 MAX_LINE_BYTES = 4096
 
 
@@ -167,6 +167,8 @@ class VehicleStatus:
     faults: tuple[Fault, ...] = ()
     time_s: float = 0.0
     truth: Pose | None = None  # the simulator's truth, when the vehicle is simulated
+    covariance: PoseCovariance | None = None  # the estimate's uncertainty
+    pose_known: bool = True  # False until the pose was set or measured (power-up)
 
     @property
     def pose(self) -> Pose:
@@ -187,6 +189,8 @@ class VehicleStatus:
             faults=status.faults,
             time_s=time_s,
             truth=truth,
+            covariance=status.covariance,
+            pose_known=status.pose_known,
         )
 
     def to_json(self) -> dict[str, object]:
@@ -201,7 +205,10 @@ class VehicleStatus:
             "right_speed_mps": self.right_speed_mps,
             "faults": [f.value for f in self.faults],
             "time_s": self.time_s,
+            "pose_known": self.pose_known,
         }
+        if self.covariance is not None:
+            out["uncertainty_m"] = self.covariance.radius95_m
         if self.truth is not None:
             out["truth"] = {
                 "x_m": self.truth.x_m,
@@ -224,6 +231,8 @@ def encode_status(status: VehicleStatus, command: Command | None = None) -> dict
         "faults": [f.value for f in status.faults],
         "command": None if command is None else encode_command(command),
         "time_s": status.time_s,
+        "pose_known": status.pose_known,
+        "covariance": None if status.covariance is None else list(status.covariance),
     }
     if status.truth is not None:
         t = status.truth
@@ -245,6 +254,8 @@ def decode_status(message: dict[str, Any]) -> VehicleStatus:
     assert left is not None and right is not None
     truth = message.get("truth")
     return VehicleStatus(
+        covariance=_covariance(message.get("covariance")),
+        pose_known=message.get("pose_known") is not False,
         state=state,
         x_m=x,
         y_m=y,
@@ -256,6 +267,15 @@ def decode_status(message: dict[str, Any]) -> VehicleStatus:
         time_s=t,
         truth=None if truth is None else _pose(truth, "truth"),
     )
+
+
+def _covariance(data: object) -> PoseCovariance | None:
+    if data is None:
+        return None
+    if not isinstance(data, list) or len(data) != 4:
+        raise ProtocolError("'covariance' must be [xx_m2, xy_m2, yy_m2, heading_rad2]")
+    values = [_number({"covariance": v}, "covariance") for v in data]
+    return PoseCovariance(*(float(v) for v in values if v is not None))
 
 
 def _pose(data: object, what: str) -> Pose:

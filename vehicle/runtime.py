@@ -175,6 +175,9 @@ class Runtime:
         self._threads: list[threading.Thread] = []
         self._dt_s = self.period_s
         self.step_hook: Callable[[], None] | None = None  # tests: make the navigator hang
+        # Called in the navigator's thread after every step (the server's telemetry):
+        # it must only ever put into a queue.
+        self.step_observer: Callable[[float, Status, Outputs], None] | None = None
 
     # --- the operator link ---------------------------------------------------
 
@@ -265,6 +268,8 @@ class Runtime:
             self._gate.release()
         self._gate.write(result.outputs)
         self._status = result.status
+        if self.step_observer is not None:
+            self.step_observer(self.time_s, result.status, self._gate.last)
         self._last_done_s = self.clock.now()
         self._last_done_wall = time.monotonic()
         self.ticks += 1

@@ -6,10 +6,15 @@ Safety rules, all enforced here:
   shared secret with which every connection authenticates (HMAC-SHA256 over a
   fresh random challenge, so a recorded login cannot be replayed);
 - malformed, oversized or unauthenticated messages are refused without effect;
-- one client controls the vehicle; another cannot take over while it moves; an
-  e-stop is accepted from every authenticated client;
-- the controlling client's heartbeat must keep arriving, with increasing sequence
-  numbers: when it stops during a move, the vehicle ramps to a stop and holds.
+- one client at a time holds control (the lease): it alone may move the vehicle,
+  set its pose or reset it, from its first command to its release, robot work with
+  the legs down included; every other client observes; an e-stop is accepted from
+  every authenticated client;
+- the holder's heartbeat must keep arriving, with increasing sequence numbers:
+  when it stops, the lease lapses and a moving vehicle ramps to a stop and holds;
+- the hello names the vehicle (its unit and a session that changes on every start)
+  and what its controller can do, so that a client never resumes on another
+  vehicle or sends a plan the controller cannot carry out.
 
 Threads: one accepts connections, one per client reads its lines, one broadcasts
 the runtime's events and status and watches the heartbeat. None of them ever
@@ -24,6 +29,7 @@ import hmac
 import ipaddress
 import json
 import math
+import queue
 import secrets
 import socket
 import threading
@@ -33,6 +39,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from vehicle.commands import EStop, Reset, Stop
+from vehicle.io import Outputs
 from vehicle.pose import Pose
 from vehicle.protocol import (
     MAX_LINE_BYTES,
@@ -45,9 +52,32 @@ from vehicle.protocol import (
     encode_status,
 )
 from vehicle.runtime import Runtime
-from vehicle.status import EventKind, State
+from vehicle.status import EventKind, State, Status
 
-__all__ = ["ServerConfig", "VehicleServer", "is_loopback"]
+__all__ = ["TELEMETRY_COLUMNS", "ServerConfig", "VehicleServer", "is_loopback", "telemetry_row"]
+
+TELEMETRY_PERIOD_S = 0.1  # telemetry rows go out in batches this often
+TELEMETRY_COLUMNS = [
+    "time_s",
+    "x_m",
+    "y_m",
+    "heading_rad",
+    "cov_xx_m2",
+    "cov_xy_m2",
+    "cov_yy_m2",
+    "cov_heading_rad2",
+    "true_x_m",
+    "true_y_m",
+    "true_heading_rad",
+    "left_order_mps",
+    "right_order_mps",
+    "left_speed_mps",
+    "right_speed_mps",
+    "left_volts",
+    "right_volts",
+    "gyro_rate_radps",
+    "gyro_bias_radps",
+]
 
 
 def is_loopback(host: str) -> bool:
@@ -62,11 +92,12 @@ def is_loopback(host: str) -> bool:
 
 @dataclass(frozen=True, kw_only=True)
 class ServerConfig:
-    """Where and how the server listens."""
+    """Where and how the server listens, and which vehicle it serves."""
 
     bind: str = "127.0.0.1"
     port: int = 7400
     secret: bytes | None = None
+    unit: str = "unnamed"  # the vehicle's unit id, announced in the hello
     heartbeat_timeout_s: float = 1.0  # ros2_control stops 0.5 s after its last command
     status_period_s: float = 0.25
     client_send_timeout_s: float = 1.0
@@ -82,6 +113,12 @@ class _Client:
     last_heartbeat: float = field(default_factory=time.monotonic)
     lock: threading.Lock = field(default_factory=threading.Lock)
     alive: bool = True
+    telemetry: bool = False  # subscribed to the per-step telemetry
+    name: str = ""  # who holds control through this connection, as it said
+
+    @property
+    def holder(self) -> str:
+        return f"{self.name or 'a client'} ({self.address})"
 
     def send(self, message: dict[str, Any]) -> None:
         data = encode_line(message)
@@ -113,14 +150,18 @@ class VehicleServer:
         self._place = place
         self._clients: list[_Client] = []
         self._lock = threading.Lock()
-        self._controller: _Client | None = None
+        self._controller: _Client | None = None  # the lease's holder
         self._current_id: int | None = None
+        # Changes on every start: a client that finds another session knows the vehicle
+        # was restarted (and may not know where it stands).
+        self.session = secrets.token_hex(8)
+        self._rows: queue.SimpleQueue[list[float | None]] = queue.SimpleQueue()
+        runtime.step_observer = self._telemetry_row
         self._stop = threading.Event()
         self._sock = socket.create_server((config.bind, config.port), reuse_port=False)
         self.port = self._sock.getsockname()[1]
         self._threads: list[threading.Thread] = []
-        self.heartbeat_stops = 0
-        self._stopped_move = False  # the heartbeat watch has stopped the current move
+        self.heartbeat_stops = 0  # leases lapsed
 
     # --- lifecycle -------------------------------------------------------------
 
@@ -162,13 +203,23 @@ class VehicleServer:
                     "auth": "hmac-sha256" if self.config.secret else "none",
                     "nonce": client.nonce,
                     "simulated": self._place is not None,
-                    # Lines may carry the planned line (Line.reference): it holds it.
-                    "holds_line": self.runtime.controller.params.improved.holds_line,
+                    "vehicle": {"unit": self.config.unit, "session": self.session},
+                    "capabilities": self.capabilities(),
                 }
             )
             threading.Thread(
                 target=self._client_loop, args=(client,), name="client", daemon=True
             ).start()
+
+    def capabilities(self) -> dict[str, bool]:
+        """What the served controller can do (docs/protocol.md)."""
+        improved = self.runtime.controller.params.improved
+        return {
+            # Lines may carry the planned line (Line.reference): it holds it.
+            "holds_line": improved.holds_line,
+            # It fuses fixes and landmark checks.
+            "fuses": improved.fusion is not None,
+        }
 
     def _client_loop(self, client: _Client) -> None:
         buffer = b""
@@ -206,8 +257,7 @@ class VehicleServer:
             with self._lock:
                 if client in self._clients:
                     self._clients.remove(client)
-                if self._controller is client:
-                    self._controller = None
+            # A holder's lease is left to the watch: it lapses there, stopping a move.
 
     def _handle_line(self, client: _Client, line: bytes) -> bool:
         """Handle one message; False when the connection is to be closed."""
@@ -240,14 +290,23 @@ class VehicleServer:
             client.send(self._status_message())
             return
         if kind == "estop":
-            self.runtime.submit(EStop())
+            self._estop(client, message)
+            return
+        if kind == "subscribe":
+            client.telemetry = message.get("telemetry") is True
             client.send({"type": "accepted", "id": message.get("id")})
             return
-        if kind in ("command", "reset"):
-            self._command(client, message, kind)
+        if kind in ("acquire", "release"):
+            self._lease(client, message, kind)
             return
-        if kind == "sim_place":
-            self._sim_place(client, message)
+        if kind in ("command", "reset", "sim_place"):
+            refused = self._not_holder(client)
+            if refused is not None:
+                client.send({"type": "refused", "id": message.get("id"), "reason": refused})
+            elif kind == "sim_place":
+                self._sim_place(client, message)
+            else:
+                self._command(client, message, kind)
             return
         client.send({"type": "error", "reason": f"unknown message type {kind!r}"})
 
@@ -268,6 +327,55 @@ class VehicleServer:
         client.last_heartbeat = time.monotonic()
         client.send({"type": "auth_ok"})
 
+    # --- the lease ------------------------------------------------------------------
+
+    def _lease(self, client: _Client, message: dict[str, Any], kind: str) -> None:
+        cid = message.get("id")
+        with self._lock:
+            holder = self._controller
+            if kind == "release":
+                if holder is client:
+                    self._controller = None
+                    reply = {"type": "accepted", "id": cid}
+                else:
+                    reply = {"type": "refused", "id": cid, "reason": "this client holds no control"}
+            elif holder is not None and holder is not client:
+                reply = {"type": "refused", "id": cid, "reason": self._held_by(holder)}
+            else:
+                name = message.get("holder")
+                client.name = name[:80] if isinstance(name, str) and name.isprintable() else ""
+                client.last_heartbeat = time.monotonic()
+                self._controller = client
+                reply = {"type": "accepted", "id": cid}
+        client.send(reply)
+
+    @staticmethod
+    def _held_by(holder: _Client) -> str:
+        return (
+            f"{holder.holder} controls the vehicle: only it may command it; e-stop is open to all"
+        )
+
+    def _not_holder(self, client: _Client) -> str | None:
+        """Why ``client`` may not command the vehicle, or None when it holds control."""
+        holder = self._controller
+        if holder is client:
+            return None
+        if holder is None:
+            return "take control first (acquire): nobody holds it"
+        return self._held_by(holder)
+
+    @property
+    def holder(self) -> str | None:
+        """Who holds control, as the status names it."""
+        holder = self._controller
+        return None if holder is None else holder.holder
+
+    def _estop(self, client: _Client, message: dict[str, Any]) -> None:
+        """From anyone, at any time; the answer carries the pose at the moment of the stop."""
+        ticket = self.runtime.submit(EStop())
+        ticket.wait(1.0)
+        client.send({"type": "accepted", "id": message.get("id"), "status": self._status_message()})
+
     def _command(self, client: _Client, message: dict[str, Any], kind: str) -> None:
         cid = message.get("id")
         try:
@@ -275,22 +383,12 @@ class VehicleServer:
         except ProtocolError as exc:
             client.send({"type": "refused", "id": cid, "reason": str(exc)})
             return
-        status = self.runtime.status
-        moving = status is not None and status.state in (State.MOVING, State.LEGS_MOVING)
-        with self._lock:
-            if self._controller is not None and self._controller is not client and moving:
-                refused = "another client controls the vehicle while it moves"
-                client.send({"type": "refused", "id": cid, "reason": refused})
-                return
-            self._controller = client
-            client.last_heartbeat = time.monotonic()
         # The id is set before the navigator sees the command: a quick command's "done"
         # can be broadcast before this thread wakes up again.
         previous = self._current_id
         is_move = not isinstance(command, Stop | Reset | EStop)
         if is_move:
             self._current_id = cid if isinstance(cid, int) else None
-            self._stopped_move = False
         ticket = self.runtime.submit(command)
         if not ticket.wait(2.0) or ticket.refused is not None:
             if is_move:
@@ -330,7 +428,24 @@ class VehicleServer:
             truth = self._truth() if self._truth is not None else None
             report = VehicleStatus.of(status, self.runtime.time_s, truth)
             body.update(encode_status(report, status.command))
+        body["controlled_by"] = self.holder
         return body
+
+    def _telemetry_row(self, time_s: float, status: Status, outputs: Outputs) -> None:
+        """The navigator's every step, queued for the subscribers (never blocks)."""
+        truth = self._truth() if self._truth is not None else None
+        self._rows.put(telemetry_row(time_s, status, outputs, truth))
+
+    def _send_telemetry(self) -> None:
+        rows = []
+        while not self._rows.empty():
+            rows.append(self._rows.get())
+        with self._lock:
+            subscribers = [c for c in self._clients if c.telemetry and c.alive]
+        if rows and subscribers:
+            message = {"type": "telemetry", "rows": rows}
+            for c in subscribers:
+                c.send(message)
 
     def _broadcast(self, message: dict[str, Any]) -> None:
         with self._lock:
@@ -339,7 +454,7 @@ class VehicleServer:
             c.send(message)
 
     def _broadcast_loop(self) -> None:
-        next_status = time.monotonic()
+        next_status = next_telemetry = time.monotonic()
         while not self._stop.is_set():
             while not self.runtime.outbox.empty():
                 msg = self.runtime.outbox.get()
@@ -362,35 +477,61 @@ class VehicleServer:
                     )
             now = time.monotonic()
             self._watch_heartbeat(now)
+            if now >= next_telemetry:
+                self._send_telemetry()
+                next_telemetry = now + TELEMETRY_PERIOD_S
             if now >= next_status:
                 self._broadcast(self._status_message())
                 next_status = now + self.config.status_period_s
             time.sleep(0.01)
 
     def _watch_heartbeat(self, now: float) -> None:
-        controller = self._controller
-        status = self.runtime.status
-        if status is None or status.state is not State.MOVING:
+        """The holder's heartbeat: when it stops (or its connection goes), the lease
+        lapses; a moving vehicle ramps to a stop and holds, nothing restarts it."""
+        holder = self._controller
+        if holder is None:
             return
-        stale = (
-            controller is None
-            or not controller.alive
-            or (now - controller.last_heartbeat > self.config.heartbeat_timeout_s)
-        )
-        if stale and not self._stopped_move:
-            self._stopped_move = True
-            self.runtime.submit(Stop())
-            self.heartbeat_stops += 1
-            with self._lock:
+        silent_s = now - holder.last_heartbeat
+        if holder.alive and silent_s <= self.config.heartbeat_timeout_s:
+            return
+        with self._lock:
+            if self._controller is holder:
                 self._controller = None
-            self._broadcast(
-                {
-                    "type": "event",
-                    "kind": "heartbeat_lost",
-                    "detail": "no heartbeat from the controlling client: ramping to "
-                    "a stop and holding",
-                    "id": None,
-                    "command": None,
-                    "time_s": self.runtime.time_s,
-                }
-            )
+        status = self.runtime.status
+        moving = status is not None and status.state is State.MOVING
+        if moving:
+            self.runtime.submit(Stop())
+        self.heartbeat_stops += 1
+        why = "its connection closed" if not holder.alive else f"no heartbeat for {silent_s:.1f} s"
+        self._broadcast(
+            {
+                "type": "event",
+                "kind": "heartbeat_lost",
+                "detail": f"control of {holder.holder} lapsed ({why})"
+                + (": ramping to a stop and holding" if moving else ": the vehicle holds"),
+                "id": None,
+                "command": None,
+                "time_s": self.runtime.time_s,
+            }
+        )
+
+
+def telemetry_row(
+    time_s: float, status: Status, outputs: Outputs, truth: Pose | None
+) -> list[float | None]:
+    """One step as a telemetry row (docs/protocol.md gives the columns)."""
+    pose, cov = status.pose, status.covariance
+    row: list[float | None] = [time_s, pose.x_m, pose.y_m, pose.heading_rad]
+    row += [None] * 4 if cov is None else list(cov)
+    row += [None] * 3 if truth is None else [truth.x_m, truth.y_m, truth.heading_rad]
+    row += [
+        status.left_order_mps,
+        status.right_order_mps,
+        status.left_speed_mps,
+        status.right_speed_mps,
+        outputs.left_volts,
+        outputs.right_volts,
+        status.gyro_rate_radps,
+        status.gyro_bias_radps,
+    ]
+    return row

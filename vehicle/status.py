@@ -14,7 +14,7 @@ from typing import NamedTuple
 from vehicle.commands import Command
 from vehicle.io import Outputs
 from vehicle.legs import LegPosition
-from vehicle.pose import Pose
+from vehicle.pose import Pose, PoseCovariance
 
 __all__ = [
     "CommandRefused",
@@ -127,6 +127,8 @@ class Status:
     # 1σ of the position estimate when the controller fuses external measurements.
     position_sigma_m: float | None = None
     odometry: OdometryStep | None = None
+    covariance: PoseCovariance | None = None  # of the estimate, in every controller
+    pose_known: bool = True  # False until the operator or measurements set the pose
 
 
 @dataclass(frozen=True, slots=True)

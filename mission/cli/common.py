@@ -42,6 +42,9 @@ class ExitCode(IntEnum):
     USAGE = 2
     STOPPED = 3  # e-stop or vehicle fault: reset, then --resume
     LINK_LOST = 4
+    # The mission completed, but not every station is known to be within tolerance:
+    # some are unverified or outside, or failed and skipped (--skip-failed).
+    COMPLETED_UNSETTLED = 5
     INTERRUPTED = 130  # Ctrl-C: a controlled stop
 
 

@@ -24,11 +24,11 @@ from mission.cli.common import (
     say,
     valid_plan,
 )
-from mission.executor import MissionReport, StationResult, StopCause
-from mission.links import LinkStatus, VehicleLink
+from mission.executor import MissionReport, StationResult, StopCause, missing_capability
+from mission.links import Capabilities, LinkStatus, VehicleLink
 from mission.missions import MissionRun, carry_out
 from mission.plan import compile_plan
-from mission.plan.compile import CheckStep, Step
+from mission.plan.compile import Step
 from mission.plan.model import Plan
 from mission.runfiles import (
     Checkpoint,
@@ -39,7 +39,7 @@ from mission.runfiles import (
     resume_run,
     start_run,
 )
-from mission.vehicles import CONTROLLERS, VehicleOpenError, open_vehicle
+from mission.vehicles import CONTROLLERS, VehicleOpenError, controller_params, open_vehicle
 from vehicle.pose import wrap_angle
 
 if TYPE_CHECKING:
@@ -59,20 +59,23 @@ EXIT_CODES = {
 def run(
     plan: Annotated[Path, typer.Argument(help="The site plan (YAML).", show_default=False)],
     vehicle: Annotated[
-        str,
+        str | None,
         typer.Option(
             help="'sim' (the simulated vehicle in this process) or tcp://HOST:PORT "
-            "(trackpilot vehicle serve)."
+            "(trackpilot vehicle serve). A resumed run uses the vehicle it ran on.",
+            show_default="sim",
         ),
-    ] = "sim",
+    ] = None,
     seed: Annotated[int, typer.Option(help="Seed of the simulated vehicle and robot.")] = 1,
     controller: Annotated[
-        str,
+        str | None,
         typer.Option(
-            help="The simulated vehicle's controller core: 'paper', or 'improved' "
-            "(automatic slack take-up, cross-track correction; docs/accuracy.md)."
+            help="The simulated vehicle's controller core: 'improved' (automatic slack "
+            "take-up, cross-track correction, fusion of checks; docs/accuracy.md), or "
+            "'paper' (the paper's, as published). A vehicle over TCP runs its own.",
+            show_default="improved",
         ),
-    ] = "paper",
+    ] = None,
     out_dir: Annotated[
         Path | None,
         typer.Option(
@@ -145,16 +148,17 @@ def run(
     as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON.")] = False,
 ) -> None:
     """Carry out a site plan: check it, drive it station by station, report each station."""
+    vehicle = _run_vehicle(vehicle, resume)
     _check_options(vehicle, controller, total_station, calibration, view)
+    controller = controller or "improved"
     unit = read_calibrated_unit(calibration)
     p, checked = valid_plan(plan, "is not a valid plan: nothing was sent to the vehicle")
     steps = compile_plan(p, checked.items)
-    checks = any(isinstance(s, CheckStep) for s in steps)
-    if checks and vehicle == "sim" and controller != "improved" and resume is None:
-        raise fail(
-            f"{plan} has landmark checks, which need a controller that fuses "
-            "measurements: run with --controller improved"
-        )
+    if vehicle == "sim" and resume is None:
+        # In process the controller is known now: refuse before any file is written.
+        missing = missing_capability(p.name, steps, Capabilities.of(controller_params(controller)))
+        if missing is not None:
+            raise fail(missing)
     meta = RunMeta(
         plan_file=str(plan),
         plan_hash=plan_hash(plan),
@@ -188,15 +192,53 @@ def run(
     if code != ExitCode.COMPLETED:
         say(f"error: mission not completed: {report.reason}")
         raise typer.Exit(code)
+    unsettled = report.unsettled
+    if unsettled:
+        what = ", ".join(
+            f"{s.id} {'failed' if s.work == 'failed' else s.verdict.value if s.verdict else '-'}"
+            for s in unsettled
+        )
+        say(
+            f"warning: the mission completed, but {len(unsettled)} of {len(report.stations)} "
+            f"stations are not known to be within ±{report.tolerance_m * 1000:.0f} mm: {what} "
+            "(docs/running.md: verdicts)"
+        )
+        raise typer.Exit(ExitCode.COMPLETED_UNSETTLED)
+    if not as_json:
+        out.print(
+            f"completed: all {len(report.stations)} stations done and within "
+            f"±{report.tolerance_m * 1000:.0f} mm",
+            markup=False,
+            highlight=False,
+        )
+
+
+def _run_vehicle(vehicle: str | None, resume: Path | None) -> str:
+    """The vehicle to run on: the one asked for, or on resume the one the run was on."""
+    if resume is None:
+        return vehicle or "sim"
+    try:
+        recorded = json.loads((resume / "run.json").read_text(encoding="utf-8")).get("vehicle")
+    except (OSError, ValueError, AttributeError):
+        return vehicle or "sim"  # resume_run says what is wrong with the directory
+    recorded = recorded if isinstance(recorded, str) else "sim"
+    if vehicle is None:
+        return recorded
+    if (vehicle == "sim") != (recorded == "sim"):
+        raise fail(
+            f"the run in {resume} was on --vehicle {recorded}, not {vehicle}: a run resumes "
+            f"only on its own vehicle (leave --vehicle out to use {recorded})"
+        )
+    return vehicle
 
 
 def _check_options(
-    vehicle: str, controller: str, total_station: bool, calibration: Path | None, view: bool
+    vehicle: str, controller: str | None, total_station: bool, calibration: Path | None, view: bool
 ) -> None:
     """Options that cannot go together, refused before anything is opened."""
-    if controller not in CONTROLLERS:
+    if controller is not None and controller not in CONTROLLERS:
         raise fail(f"--controller must be 'paper' or 'improved', not {controller!r}")
-    if controller != "paper" and vehicle != "sim":
+    if controller is not None and vehicle != "sim":
         raise fail(
             "--controller chooses the simulated vehicle's controller core; a vehicle over "
             "TCP runs its own (trackpilot vehicle serve)"
@@ -206,7 +248,7 @@ def _check_options(
             "--total-station simulates a total station for the in-process vehicle; a "
             "vehicle over TCP takes its fixes from its own I/O"
         )
-    if total_station and controller != "improved":
+    if total_station and controller == "paper":
         raise fail(
             "--total-station needs --controller improved: the paper's controller has no "
             "filter to fuse the fixes with"
@@ -261,6 +303,8 @@ def _carry_out(mission: MissionRun, progress: _Progress | None) -> MissionReport
 
     def on_sigint(_signum: int, _frame: object) -> None:
         if stop_requested[0]:
+            # Abort now; a third Ctrl-C must not cut the files' closing short.
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
             raise KeyboardInterrupt
         stop_requested[0] = True
         say(
@@ -279,10 +323,32 @@ def _carry_out(mission: MissionRun, progress: _Progress | None) -> MissionReport
             progress=progress.update if progress is not None else None,
             on_serving=on_serving,
         )
+    except KeyboardInterrupt:
+        if progress is not None:
+            progress.close()
+        _aborted(mission)
+        raise typer.Exit(ExitCode.INTERRUPTED) from None
     finally:
         signal.signal(signal.SIGINT, previous)
         if progress is not None:
             progress.close()
+
+
+def _aborted(mission: MissionRun) -> None:
+    """After a second Ctrl-C: where the run stands on disk, and how to go on."""
+    try:
+        checkpoint = mission.run_dir.read_checkpoint()
+    except (OSError, ValueError, KeyError, TypeError):
+        checkpoint = None
+    index = mission.checkpoint.next_step if checkpoint is None and mission.checkpoint else 0
+    if checkpoint is not None:
+        index = checkpoint.next_step
+    what = mission.steps[index].describe() if index < len(mission.steps) else "the end"
+    say(
+        f"error: mission aborted by a second Ctrl-C; the run stands at step {index} "
+        f"({what}), its files are closed; the vehicle was told to stop (over TCP the "
+        f"vehicle stops when the link closes). Resume with --resume {mission.run_dir.path}"
+    )
 
 
 class _Progress:
@@ -299,7 +365,7 @@ class _Progress:
         if now - self._last < 0.2:
             return
         self._last = now
-        done = sum(1 for r in results.values() if r.work != "skipped")
+        done = sum(1 for r in results.values() if r.work == "done")
         line = (
             f"step {step.index}/{len(self._steps) - 1} {step.describe():<28} "
             f"stations {done}/{self._stations}  est ({status.x_m:7.3f}, {status.y_m:7.3f}, "
@@ -323,25 +389,28 @@ def _print_report(report: MissionReport, as_json: bool) -> None:
         pad_edge=False,
     )
     table.add_column("station", no_wrap=True)
-    for col in ("est x", "est y", "true x", "true y", "error", "θ err", "work", "time"):
+    simulated = any(s.measured is not None for s in report.stations)
+    # est x/y: the estimate; error: against the simulator's truth; placed: the estimate's
+    # distance from the planned station; ±95 %: its uncertainty (docs/running.md).
+    columns = ["est x", "est y", "placed", "±95 %", "verdict", "work", "time"]
+    if simulated:
+        columns[2:2] = ["error"]
+    for col in columns:
         table.add_column(col, justify="right", no_wrap=True)
 
     def coord(p: tuple[float, float, float] | None, k: int) -> str:
         return "-" if p is None else f"{p[k]:.3f}"
 
+    def mm(value: float | None) -> str:
+        return "-" if value is None else f"{value * 1000:.0f} mm"
+
     for s in report.stations:
-        error, heading = s.error_m, s.heading_error_deg
-        table.add_row(
-            s.id,
-            coord(s.estimated, 0),
-            coord(s.estimated, 1),
-            coord(s.measured, 0),
-            coord(s.measured, 1),
-            "-" if error is None else f"{error * 1000:.0f} mm",
-            "-" if heading is None else f"{heading:+.2f}°",
-            s.work,
-            f"{s.time_s:.0f} s",
-        )
+        row = [s.id, coord(s.estimated, 0), coord(s.estimated, 1)]
+        if simulated:
+            row += [mm(s.error_m)]
+        verdict = "-" if s.verdict is None else s.verdict.value
+        row += [mm(s.estimated_placement_m), mm(s.uncertainty_m), verdict, s.work]
+        table.add_row(*row, f"{s.time_s:.0f} s")
     out.print(table)
     out.print(
         f"{len(report.stations)} stations, {report.duration_s / 60:.1f} min of vehicle "

@@ -15,9 +15,10 @@ import typer
 from mission.cli.common import err as _err
 from mission.cli.common import fail
 from mission.cli.common import out as _out
-from mission.tcp_link import TcpLink, parse_address
+from mission.links import LinkStatus
+from mission.tcp_link import ControlRefused, TcpLink, parse_address
 from vehicle import Controller
-from vehicle.commands import Command, LegsDown, LegsUp, Line, Turn
+from vehicle.commands import Command, LegsDown, LegsUp, Line, SetPose, Turn
 from vehicle.pose import Pose
 from vehicle.runtime import MonotonicClock, Runtime
 from vehicle.server import ServerConfig, VehicleServer
@@ -29,6 +30,7 @@ app = typer.Typer(
     help="The vehicle: serve its controller core, and hand controls.", no_args_is_help=True
 )
 
+DEFAULT_VEHICLE = "tcp://127.0.0.1:7400"
 VehicleOpt = Annotated[str, typer.Option("--vehicle", help="tcp://HOST:PORT of the vehicle.")]
 SecretOpt = Annotated[
     Path | None, typer.Option(help="File with the shared secret.", show_default=False)
@@ -63,9 +65,10 @@ def serve(
         str,
         typer.Option(
             "--controller",
-            help="'paper', or 'improved' (slack take-up, cross-track, fusion of fixes).",
+            help="'improved' (slack take-up, cross-track, fusion of fixes), or 'paper' "
+            "(the paper's controller, as published).",
         ),
-    ] = "paper",
+    ] = "improved",
     calibration: Annotated[
         Path | None,
         typer.Option(
@@ -74,6 +77,14 @@ def serve(
         ),
     ] = None,
     secret_file: SecretOpt = None,
+    unit_id: Annotated[
+        str | None,
+        typer.Option(
+            "--unit",
+            help="The vehicle's unit id, announced to clients (default: sim-SEED).",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Run the controller core in real time and serve it over TCP (docs/protocol.md)."""
     from mission.cli.common import read_calibration as load_calibration
@@ -102,7 +113,9 @@ def serve(
         vehicle.place(Pose(x_m, y_m, heading_rad), legs_down=False)
 
     try:
-        config = ServerConfig(bind=bind, port=port, secret=_secret(secret_file))
+        config = ServerConfig(
+            bind=bind, port=port, secret=_secret(secret_file), unit=unit_id or f"sim-{seed}"
+        )
         server = VehicleServer(runtime, config, truth=lambda: vehicle.truth, place=place)
     except (ValueError, OSError) as exc:
         raise fail(f"cannot serve on {bind}:{port}: {exc}") from None
@@ -111,8 +124,9 @@ def serve(
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
     _err.print(
-        f"serving the simulated vehicle on {bind}:{server.port} "
-        f"({speedup:g}x real time); Ctrl-C to stop",
+        f"serving the simulated vehicle {config.unit} ({controller_name} controller) on "
+        f"{bind}:{server.port} ({speedup:g}x real time), session {server.session}; its pose "
+        "is not known until set (trackpilot vehicle set-pose, or a run's start); Ctrl-C to stop",
         markup=False,
     )
     try:
@@ -126,17 +140,27 @@ def serve(
         _err.print(f"stopped: {runtime.ticks} ticks, {runtime.overruns} overruns")
 
 
-def _connect(vehicle: str, secret_file: Path | None) -> TcpLink:
+def _connect(vehicle: str, secret_file: Path | None, *, control: str | None = None) -> TcpLink:
+    """Connect; with ``control``, take control under that name (refused, naming the
+    holder, while another client holds it)."""
     try:
         host, port = parse_address(vehicle)
-        return TcpLink.connect(host, port, secret=_secret(secret_file))
+        return TcpLink.connect(host, port, secret=_secret(secret_file), holder=control)
+    except ControlRefused as exc:
+        raise fail(f"not now: {exc}", 1) from None
     except (OSError, ValueError) as exc:
         raise fail(f"cannot reach the vehicle at {vehicle}: {exc}", 4) from None
 
 
+def _where(s: LinkStatus | None) -> str:
+    if s is None:
+        return ""
+    return f" at ({s.x_m:.3f} m, {s.y_m:.3f} m, {math.degrees(s.heading_rad):.1f}°)"
+
+
 @app.command("status")
 def status(
-    vehicle: VehicleOpt,
+    vehicle: VehicleOpt = DEFAULT_VEHICLE,
     secret_file: SecretOpt = None,
     as_json: Annotated[bool, typer.Option("--json")] = False,
 ) -> None:
@@ -149,29 +173,41 @@ def status(
     if as_json:
         typer.echo(json.dumps(s.to_json()))
         return
+    known = (
+        f" ±{s.covariance.radius95_m * 1000:.0f} mm (95 %)"
+        if s.pose_known and s.covariance is not None
+        else ("" if s.pose_known else " (pose NOT known: set it before a run resumes)")
+    )
     _out.print(
-        f"{s.state.value}: ({s.x_m:.3f} m, {s.y_m:.3f} m, {math.degrees(s.heading_rad):.1f}°), "
-        f"tracks {s.left_speed_mps:+.3f} / {s.right_speed_mps:+.3f} m/s, legs {s.legs.value}"
-        + (f", faults: {'; '.join(f.value for f in s.faults)}" if s.faults else ""),
+        f"{s.state.value}: ({s.x_m:.3f} m, {s.y_m:.3f} m, {math.degrees(s.heading_rad):.1f}°)"
+        f"{known}, tracks {s.left_speed_mps:+.3f} / {s.right_speed_mps:+.3f} m/s, legs "
+        f"{s.legs.value}"
+        + (f", faults: {'; '.join(f.value for f in s.faults)}" if s.faults else "")
+        + f"; vehicle {link.identity.unit}, session {link.identity.session}"
+        + (f"; controlled by {link.controlled_by}" if link.controlled_by else ""),
         markup=False,
     )
 
 
 @app.command("estop")
-def estop(vehicle: VehicleOpt, secret_file: SecretOpt = None) -> None:
-    """Emergency stop (software; the hard-wired e-stop is the real one)."""
+def estop(vehicle: VehicleOpt = DEFAULT_VEHICLE, secret_file: SecretOpt = None) -> None:
+    """Emergency stop (software; the hard-wired e-stop is the real one). Open to every
+    client, whoever holds control."""
     link = _connect(vehicle, secret_file)
     try:
-        link.estop()
+        at = link.estop()
     finally:
         link.close()
-    _out.print("emergency stop sent: the vehicle is latched until reset")
+    _out.print(
+        f"emergency stop taken{_where(at)}: the vehicle is latched until reset", markup=False
+    )
 
 
 @app.command("reset")
-def reset(vehicle: VehicleOpt, secret_file: SecretOpt = None) -> None:
-    """Clear a latched e-stop or fault (refused while the circuit is open)."""
-    link = _connect(vehicle, secret_file)
+def reset(vehicle: VehicleOpt = DEFAULT_VEHICLE, secret_file: SecretOpt = None) -> None:
+    """Clear a latched e-stop or fault (refused while the circuit is open, or while
+    another client holds control)."""
+    link = _connect(vehicle, secret_file, control="trackpilot vehicle reset")
     try:
         refused = link.reset()
     finally:
@@ -181,17 +217,44 @@ def reset(vehicle: VehicleOpt, secret_file: SecretOpt = None) -> None:
     _out.print("reset: the vehicle is ready")
 
 
-@app.command("move")
+@app.command("set-pose")
+def set_pose(
+    x_m: Annotated[float, typer.Argument(help="Where the vehicle stands: x (m).")],
+    y_m: Annotated[float, typer.Argument(help="y (m).")],
+    heading_deg: Annotated[float, typer.Argument(help="Heading (degrees, 0 = +x, left +).")],
+    vehicle: VehicleOpt = DEFAULT_VEHICLE,
+    secret_file: SecretOpt = None,
+) -> None:
+    """Tell the vehicle where it stands (from a survey): it re-localises, and a run
+    stopped before can be resumed."""
+    pose = Pose(x_m, y_m, math.radians(heading_deg))
+    link = _connect(vehicle, secret_file, control="trackpilot vehicle set-pose")
+    try:
+        outcome = link.execute(SetPose(pose))
+    finally:
+        link.close()
+    if outcome.kind != "done":
+        raise fail(f"set-pose {outcome.kind}: {outcome.detail}", 1)
+    _out.print(f"pose set{_where(outcome.status)}: the vehicle knows where it stands", markup=False)
+
+
+@app.command(
+    "move",
+    # `move line -1`: a negative distance is a value, not an option.
+    context_settings={"ignore_unknown_options": True},
+)
 def move(
     kind: Annotated[str, typer.Argument(help="line, turn, legs-down or legs-up.")],
     value: Annotated[
         str | None,
         typer.Argument(help="metres for a line; left or right for a turn.", show_default=False),
     ] = None,
-    vehicle: VehicleOpt = "tcp://127.0.0.1:7400",
+    vehicle: VehicleOpt = DEFAULT_VEHICLE,
     secret_file: SecretOpt = None,
 ) -> None:
-    """A manual move, followed to its end: `move line 1.5`, `move turn left`, `move legs-down`."""
+    """A manual move, followed to its end: `move line 1.5` (`move line -1` reverses),
+    `move turn left`, `move legs-down`. It takes control only while nobody holds it,
+    and gives it back after the move."""
     command: Command
     try:
         if kind == "line":
@@ -210,17 +273,12 @@ def move(
             "`move legs-up`"
         )
         raise typer.Exit(2) from None
-    link = _connect(vehicle, secret_file)
+    link = _connect(vehicle, secret_file, control=f"trackpilot vehicle move {kind}")
     try:
         outcome = link.execute(command)
     finally:
         link.close()
-    s = outcome.status
-    where = (
-        ""
-        if s is None
-        else f" at ({s.x_m:.3f} m, {s.y_m:.3f} m, {math.degrees(s.heading_rad):.1f}°)"
-    )
+    where = _where(outcome.status)
     if outcome.kind != "done":
         raise fail(f"{outcome.kind}: {outcome.detail}{where}", 1)
     _out.print(f"done: {outcome.detail}{where}", markup=False)

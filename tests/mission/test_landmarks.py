@@ -219,9 +219,13 @@ def test_the_planner_keeps_checks_before_stations_and_refuses_others():
 def test_a_checked_plan_needs_the_improved_controller(tmp_path):
     plan = tmp_path / "c.yaml"
     plan.write_text(room("  - check: {landmarks: [M1, south]}\n"), encoding="utf-8")
-    result = runner.invoke(app, ["run", str(plan), "--no-record", "--out", str(tmp_path / "r")])
+    result = runner.invoke(
+        app,
+        ["run", str(plan), "--controller", "paper", "--no-record", "--out", str(tmp_path / "r")],
+    )
     assert result.exit_code == 2
-    assert "--controller improved" in result.output
+    assert "landmark checks" in result.output and "improved controller" in result.output
+    assert not (tmp_path / "r").exists()  # refused before anything was written
 
 
 def test_a_checked_run_knows_its_stations_to_millimetres(tmp_path):
@@ -266,7 +270,10 @@ def test_a_total_station_run_knows_every_station_to_millimetres(tmp_path):
 
 def test_total_station_options_are_checked(tmp_path):
     plan = str(ROOT / "plans" / "tight-room-door.yaml")
-    result = runner.invoke(app, ["run", plan, "--total-station", "--out", str(tmp_path / "a")])
+    result = runner.invoke(
+        app,
+        ["run", plan, "--total-station", "--controller", "paper", "--out", str(tmp_path / "a")],
+    )
     assert result.exit_code == 2 and "--controller improved" in result.output
     result = runner.invoke(
         app,

@@ -66,9 +66,20 @@ def test_prediction_agrees_with_runs_of_the_same_seeds(tmp_path):
         out = tmp_path / f"r{seed}"
         result = runner.invoke(
             app,
-            ["run", str(SMALL), "--seed", str(seed), "--no-record", "--json", "--out", str(out)],
+            [
+                "run",
+                str(SMALL),
+                "--seed",
+                str(seed),
+                "--controller",
+                "paper",  # the controller the prediction models
+                "--no-record",
+                "--json",
+                "--out",
+                str(out),
+            ],
         )
-        assert result.exit_code == 0, result.output
+        assert result.exit_code in (0, 5), result.output
         for st in json.loads(result.output)["stations"]:
             errors[st["id"]].append(st["error_m"])  # the run's: estimated against measured
     for s in prediction.stations:
@@ -76,11 +87,13 @@ def test_prediction_agrees_with_runs_of_the_same_seeds(tmp_path):
         assert s.p95_error_m == pytest.approx(measured, rel=0.25), s.id
 
 
-def test_validate_warns_from_the_prediction():
-    result = runner.invoke(app, ["validate", str(SMALL), "--predict", "100"])
+def test_validate_warns_from_the_prediction(tmp_path):
+    tight = tmp_path / "tight.yaml"
+    tight.write_text(SMALL.read_text().replace("tolerance: 0.20", "tolerance: 0.02"))
+    result = runner.invoke(app, ["validate", str(tight), "--predict", "100"])
     assert result.exit_code == 0
     assert "simulated missions" in result.output
-    desk = runner.invoke(app, ["validate", str(SMALL)])
+    desk = runner.invoke(app, ["validate", str(tight)])
     assert "simulated missions" not in desk.output
 
 

@@ -228,7 +228,7 @@ def test_headless_screenshot_shows_the_site(run_dir, tmp_path):
         return int(((g > 110) & (r < 90) & (b < 110)).sum())
 
     # Not blank: many distinct colours; the route and the trail are blue, and the three
-    # stations of the small plan (within its 0.10 m tolerance) are green.
+    # stations of the small plan (within its 0.20 m tolerance) are green.
     assert len(np.unique(site.reshape(-1, site.shape[-1])[:, :3], axis=0)) > 200
     assert blue(site) > 2000
     assert green(site) > 50

@@ -83,6 +83,10 @@ class Raw:
         self.send(msg)
         return self.read()
 
+    def acquire(self, holder="raw test client"):
+        self.send({"type": "acquire", "id": 1000, "holder": holder})
+        return self.read_until("accepted")
+
 
 def test_addresses():
     assert parse_address("tcp://127.0.0.1:7400") == ("127.0.0.1", 7400)
@@ -100,7 +104,7 @@ def test_non_loopback_bind_needs_a_secret(served):
 
 def test_a_mission_step_over_the_link(served):
     server, _, vehicle = served
-    link = TcpLink.connect("127.0.0.1", server.port)
+    link = TcpLink.connect("127.0.0.1", server.port, holder="test")
     try:
         assert link.simulated
         assert link.place_simulated(Pose(1.0, 2.0, 0.0)) is None
@@ -147,6 +151,7 @@ def test_malformed_and_oversized_input_has_no_effect(served):
     server, runtime, vehicle = served
     c = Raw(server.port)
     assert c.auth()["type"] == "auth_ok"
+    c.acquire()
     c.send(b"this is not json\n")
     assert c.read_until("error")["reason"].startswith("not a JSON object")
     c.send({"type": "command", "id": 5, "command": {"kind": "line", "distance_m": "far"}})
@@ -166,6 +171,8 @@ def test_heartbeat_loss_during_a_move_ramps_to_a_stop_and_holds(served):
     server, runtime, vehicle = served
     c = Raw(server.port)
     c.auth()
+    c.acquire()
+    c.send({"type": "heartbeat", "seq": 1})
     c.send({"type": "command", "id": 1, "command": {"kind": "line", "distance_m": 5.0}})
     assert c.read_until("accepted")["id"] == 1
     # No heartbeat at all: within the 0.5 s timeout (+ the ramp) the vehicle stops.
@@ -184,6 +191,7 @@ def test_a_replayed_heartbeat_does_not_keep_it_alive(served):
     server, runtime, _ = served
     c = Raw(server.port)
     c.auth()
+    c.acquire()
     c.send({"type": "heartbeat", "seq": 100})
     c.send({"type": "command", "id": 1, "command": {"kind": "line", "distance_m": 5.0}})
     c.read_until("accepted")
@@ -196,7 +204,7 @@ def test_a_replayed_heartbeat_does_not_keep_it_alive(served):
 
 def test_a_second_client_cannot_take_over_but_can_estop(served):
     server, runtime, _ = served
-    first = TcpLink.connect("127.0.0.1", server.port)
+    first = TcpLink.connect("127.0.0.1", server.port, holder="first")
     second = Raw(server.port)
     second.auth()
     try:
@@ -208,7 +216,7 @@ def test_a_second_client_cannot_take_over_but_can_estop(served):
             time.sleep(0.01)
         second.send({"type": "command", "id": 1, "command": {"kind": "line", "distance_m": 1}})
         refused = second.read_until("refused")
-        assert "another client controls" in refused["reason"]
+        assert "first (127.0.0.1:" in refused["reason"] and "controls" in refused["reason"]
         assert runtime.status.state.value == "moving"
         second.send({"type": "estop"})
         assert second.read_until("accepted") is not None
@@ -223,7 +231,7 @@ def test_a_second_client_cannot_take_over_but_can_estop(served):
 
 def test_estop_over_the_link_and_reset(served):
     server, _runtime, _ = served
-    link = TcpLink.connect("127.0.0.1", server.port)
+    link = TcpLink.connect("127.0.0.1", server.port, holder="test")
     try:
         link.estop()
         assert link.status().state is State.ESTOPPED
@@ -260,6 +268,8 @@ def test_a_mission_over_the_link_is_recorded(served, tmp_path):
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)
     assert report["completed"] and [s["id"] for s in report["stations"]] == ["A", "B", "C"]
+    # The served vehicle's covariance crosses the link: every station verified.
+    assert [s["verdict"] for s in report["stations"]] == ["within"] * 3
     assert all(s["measured"] is not None for s in report["stations"])  # the sim was placed
     summary = summarise(out / "recording.rrd")
     assert summary.steps >= 10 and len(summary.stations) == 3
@@ -268,7 +278,7 @@ def test_a_mission_over_the_link_is_recorded(served, tmp_path):
 def test_a_fix_crosses_the_link_and_the_papers_controller_refuses_it(served):
     server, _, _ = served
 
-    link = TcpLink.connect("127.0.0.1", server.port)
+    link = TcpLink.connect("127.0.0.1", server.port, holder="test")
     try:
         outcome = link.execute(Fix((PositionFix(0.01, 0.0, 0.001),)))
         assert outcome.kind == "refused" and "improved controller" in outcome.detail
@@ -291,7 +301,7 @@ def test_an_improved_vehicle_fuses_a_fix_sent_over_the_link():
     runtime.start()
     server.start()
     try:
-        link = TcpLink.connect("127.0.0.1", server.port)
+        link = TcpLink.connect("127.0.0.1", server.port, holder="test")
         try:
             outcome = link.execute(Fix((PositionFix(0.004, -0.002, 0.0005),)))
             assert outcome.kind == "done", outcome
