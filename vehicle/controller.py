@@ -72,7 +72,10 @@ class Controller:
         # covariance; only a controller with fusion configured takes measurements.
         self._fuses = p.improved.fusion is not None
         self._fusion = FixFusion(
-            p.improved.fusion or FusionParams(), self._estimator.pose, known=pose is not None
+            p.improved.fusion or FusionParams(),
+            self._estimator.pose,
+            known=pose is not None,
+            fuses=self._fuses,
         )
         self._time_s = 0.0
         self._takeup = SlackTakeUp(p.improved, p.stopped_speed_mps, p.stopped_hold_s)

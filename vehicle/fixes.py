@@ -24,9 +24,12 @@ __all__ = ["FixFusion"]
 class FixFusion:
     """The filter, the measurements waiting for it and the fixes waiting for an answer."""
 
-    def __init__(self, params: FusionParams, pose: Pose, *, known: bool = True) -> None:
+    def __init__(
+        self, params: FusionParams, pose: Pose, *, known: bool = True, fuses: bool = True
+    ) -> None:
+        """``fuses`` False: the filter follows the dead reckoning for its covariance only."""
         self._params = params
-        self._filter = PoseFilter(params, pose, known=known)
+        self._filter = PoseFilter(params, pose, known=known, fuses=fuses)
         self._measurements: list[Measurement] = []
         self._fixes: list[Fix] = []
         self.pose_known = known

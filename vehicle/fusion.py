@@ -144,8 +144,12 @@ class _Step:
 class PoseFilter:
     """EKF over ``(x, y, Ω, b)`` with latency compensation (see the module docstring)."""
 
-    def __init__(self, params: FusionParams, pose: Pose, *, known: bool = True) -> None:
+    def __init__(
+        self, params: FusionParams, pose: Pose, *, known: bool = True, fuses: bool = True
+    ) -> None:
+        """``fuses`` False: only the covariance is followed (no past kept to go back to)."""
         self._p = params
+        self._keeps_history = fuses
         self.reset(pose, 0.0, known=known)
 
     def reset(
@@ -220,6 +224,8 @@ class PoseFilter:
             var_h + p.heading_var_rad2_per_s * dt_s,
         )
         self._apply(step, dt_s)
+        if not self._keeps_history:
+            return
         self._steps.append(step)
         self._history.append((self._time_s, self._mean.copy(), self._cov.copy()))
         horizon = self._time_s - p.history_s
