@@ -16,8 +16,7 @@ import numpy as np
 
 from vehicle import Controller, EStop, Reset, Stop
 from vehicle.commands import Command
-from vehicle.params import ControllerParams
-from vehicle.protocol import VehicleStatus
+from vehicle.protocol import Capabilities, VehicleStatus
 from vehicle.runtime import Runtime, SimClock
 from vehicle.sim.model import PhysicalVehicle
 from vehicle.status import Event, EventKind, State, Status
@@ -95,25 +94,6 @@ class VehicleIdentity:
 
 
 @dataclass(frozen=True, slots=True)
-class Capabilities:
-    """What the vehicle's controller can do: a plan needing more is refused at once."""
-
-    holds_line: bool = False  # it holds a line's planned line (Line.reference)
-    fuses: bool = False  # it fuses fixes: landmark checks, a total station
-
-    @staticmethod
-    def from_json(data: object) -> Capabilities:
-        if not isinstance(data, dict):
-            return Capabilities()
-        return Capabilities(data.get("holds_line") is True, data.get("fuses") is True)
-
-    @staticmethod
-    def of(params: ControllerParams) -> Capabilities:
-        improved = params.improved
-        return Capabilities(improved.holds_line, improved.fusion is not None)
-
-
-@dataclass(frozen=True, slots=True)
 class LinkEvent:
     """An event of the vehicle's, as a link hands it to the follow loop."""
 
@@ -138,7 +118,7 @@ class Followable(Protocol):
 
     def _request_stop(self) -> None: ...
 
-    def _lost(self) -> bool: ...
+    def lost(self) -> bool: ...
 
     def _settled(self) -> LinkStatus:
         """The status once the command's end has reached it."""
@@ -164,13 +144,13 @@ def follow(
     ``max_command_s`` of vehicle time, as a ``fault``."""
     refused = link._submit(command)
     if refused is not None:
-        kind: OutcomeKind = "link_lost" if link._lost() else "refused"
+        kind: OutcomeKind = "link_lost" if link.lost() else "refused"
         return Outcome(kind, refused, link.status())
     started = link.status().time_s
     last_progress = -math.inf
     stop_sent = False
     while True:
-        if link._lost():
+        if link.lost():
             return Outcome("link_lost", "the vehicle stopped answering", link.status())
         for event in link._events(command):
             if event.kind is EventKind.DONE and event.ours:
@@ -388,9 +368,6 @@ class InProcessLink:
         status = self.runtime.status
         if status is not None and status.state is State.MOVING:
             self.runtime.submit(Stop())
-
-    def _lost(self) -> bool:
-        return False
 
     def lost(self) -> bool:
         return False

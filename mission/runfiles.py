@@ -27,6 +27,7 @@ __all__ = [
     "RunMeta",
     "plan_hash",
     "read_log",
+    "recorded_vehicle",
     "resume_run",
     "start_run",
 ]
@@ -232,6 +233,19 @@ def start_run(out: Path | None, plan_name: str, meta: RunMeta) -> RunDir:
     return run_dir
 
 
+def _read_meta(path: Path, *, seed: int) -> RunMeta:
+    """``run.json`` of the run in ``path`` (OSError, ValueError, TypeError when unreadable)."""
+    return RunMeta.from_json(json.loads((path / "run.json").read_text(encoding="utf-8")), seed=seed)
+
+
+def recorded_vehicle(path: Path) -> str | None:
+    """The vehicle the run in ``path`` ran on, or None when its run.json cannot be read."""
+    try:
+        return _read_meta(path, seed=0).vehicle
+    except (OSError, ValueError, TypeError, AttributeError):
+        return None
+
+
 def resume_run(
     path: Path, plan_hash: str, steps: int, *, seed: int
 ) -> tuple[RunDir, RunMeta, Checkpoint]:
@@ -242,7 +256,7 @@ def resume_run(
     if not meta_path.exists():
         raise RunDirError(f"{path} is not a trackpilot run directory (no run.json)")
     try:
-        meta = RunMeta.from_json(json.loads(meta_path.read_text(encoding="utf-8")), seed=seed)
+        meta = _read_meta(path, seed=seed)
         checkpoint = run_dir.read_checkpoint()
     except KeyError as exc:
         raise RunDirError(

@@ -21,12 +21,14 @@ from vehicle.commands import (
 )
 from vehicle.fusion import FaceSighting, MarkSighting, Measurement, PositionFix
 from vehicle.legs import LegPosition
+from vehicle.params import ControllerParams
 from vehicle.pose import Pose, PoseCovariance
 from vehicle.status import Fault, State, Status
 
 __all__ = [
     "MAX_LINE_BYTES",
     "PROTOCOL_VERSION",
+    "Capabilities",
     "ProtocolError",
     "VehicleStatus",
     "decode_command",
@@ -151,6 +153,29 @@ def decode_command(data: object) -> Command:
     if isinstance(kind, str) and kind in simple:
         return simple[kind]
     raise ProtocolError(f"unknown command kind {kind!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class Capabilities:
+    """What the vehicle's controller can do: a plan needing more is refused at once."""
+
+    holds_line: bool = False  # it holds a line's planned line (Line.reference)
+    fuses: bool = False  # it fuses fixes: landmark checks, a total station
+
+    @staticmethod
+    def from_json(data: object) -> Capabilities:
+        if not isinstance(data, dict):
+            return Capabilities()
+        return Capabilities(data.get("holds_line") is True, data.get("fuses") is True)
+
+    def to_json(self) -> dict[str, bool]:
+        return {"holds_line": self.holds_line, "fuses": self.fuses}
+
+    @staticmethod
+    def of(params: ControllerParams) -> Capabilities:
+        """What a controller core with ``params`` can do."""
+        improved = params.improved
+        return Capabilities(improved.holds_line, improved.fusion is not None)
 
 
 @dataclass(frozen=True, slots=True)

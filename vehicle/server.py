@@ -44,6 +44,7 @@ from vehicle.pose import Pose
 from vehicle.protocol import (
     MAX_LINE_BYTES,
     PROTOCOL_VERSION,
+    Capabilities,
     ProtocolError,
     VehicleStatus,
     decode_command,
@@ -204,22 +205,12 @@ class VehicleServer:
                     "nonce": client.nonce,
                     "simulated": self._place is not None,
                     "vehicle": {"unit": self.config.unit, "session": self.session},
-                    "capabilities": self.capabilities(),
+                    "capabilities": Capabilities.of(self.runtime.controller.params).to_json(),
                 }
             )
             threading.Thread(
                 target=self._client_loop, args=(client,), name="client", daemon=True
             ).start()
-
-    def capabilities(self) -> dict[str, bool]:
-        """What the served controller can do (docs/protocol.md)."""
-        improved = self.runtime.controller.params.improved
-        return {
-            # Lines may carry the planned line (Line.reference): it holds it.
-            "holds_line": improved.holds_line,
-            # It fuses fixes and landmark checks.
-            "fuses": improved.fusion is not None,
-        }
 
     def _client_loop(self, client: _Client) -> None:
         buffer = b""

@@ -36,6 +36,7 @@ from mission.runfiles import (
     RunDirError,
     RunMeta,
     plan_hash,
+    recorded_vehicle,
     resume_run,
     start_run,
 )
@@ -215,13 +216,9 @@ def run(
 
 def _run_vehicle(vehicle: str | None, resume: Path | None) -> str:
     """The vehicle to run on: the one asked for, or on resume the one the run was on."""
-    if resume is None:
-        return vehicle or "sim"
-    try:
-        recorded = json.loads((resume / "run.json").read_text(encoding="utf-8")).get("vehicle")
-    except (OSError, ValueError, AttributeError):
-        return vehicle or "sim"  # resume_run says what is wrong with the directory
-    recorded = recorded if isinstance(recorded, str) else "sim"
+    recorded = None if resume is None else recorded_vehicle(resume)
+    if recorded is None:
+        return vehicle or "sim"  # a new run, or resume_run says what is wrong with it
     if vehicle is None:
         return recorded
     if (vehicle == "sim") != (recorded == "sim"):
@@ -337,12 +334,10 @@ def _carry_out(mission: MissionRun, progress: _Progress | None) -> MissionReport
 def _aborted(mission: MissionRun) -> None:
     """After a second Ctrl-C: where the run stands on disk, and how to go on."""
     try:
-        checkpoint = mission.run_dir.read_checkpoint()
+        checkpoint = mission.run_dir.read_checkpoint() or mission.checkpoint
     except (OSError, ValueError, KeyError, TypeError):
-        checkpoint = None
-    index = mission.checkpoint.next_step if checkpoint is None and mission.checkpoint else 0
-    if checkpoint is not None:
-        index = checkpoint.next_step
+        checkpoint = mission.checkpoint
+    index = 0 if checkpoint is None else checkpoint.next_step
     what = mission.steps[index].describe() if index < len(mission.steps) else "the end"
     say(
         f"error: mission aborted by a second Ctrl-C; the run stands at step {index} "
