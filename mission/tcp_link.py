@@ -84,7 +84,7 @@ class TcpLink:
         self.simulated = simulated
         self.capabilities = capabilities or Capabilities()
         self.identity = identity or VehicleIdentity("unnamed", "")
-        self._telemetry = False  # samples come from the telemetry, not the status
+        self._telemetry = False  # subscribed to the per-step telemetry (an observer)
         self._holding = False
         # Called (in the reader thread) with every status message's sample: the recorder.
         self._observers: list[SampleObserver] = []
@@ -114,10 +114,9 @@ class TcpLink:
         secret: bytes | None = None,
         timeout_s: float = 5.0,
         holder: str | None = None,
-        telemetry: bool = False,
     ) -> TcpLink:
         """Connect and authenticate; with ``holder``, take control under that name
-        (ControlRefused naming who holds it); with ``telemetry``, every step's sample."""
+        (ControlRefused naming who holds it)."""
         sock = socket.create_connection((host, port), timeout=timeout_s)
         reader = sock.makefile("rb")
         hello = json.loads(reader.readline(MAX_LINE_BYTES + 1) or b"{}")
@@ -155,9 +154,6 @@ class TcpLink:
         if link._status is None:
             link.close()
             raise ValueError("the vehicle sent no status: is its controller running?")
-        if telemetry:
-            link._telemetry = True
-            link._request({"type": "subscribe", "telemetry": True})
         if holder is not None:
             reply = link._request({"type": "acquire", "holder": holder})
             if reply.get("type") != "accepted":
@@ -205,10 +201,8 @@ class TcpLink:
                 if kind == "status":
                     # A status without a pose (the vehicle not yet stepped) is skipped.
                     with contextlib.suppress(ProtocolError):
-                        self._status = status = decode_status(message)
+                        self._status = decode_status(message)
                         self.controlled_by = message.get("controlled_by")
-                        if not self._telemetry:
-                            self._notify(self._sample(status))
                 elif kind == "telemetry":
                     for row in message.get("rows") or ():
                         with contextlib.suppress(TypeError, ValueError):
@@ -247,15 +241,12 @@ class TcpLink:
         before = self._status
         self._send({"type": "status"})
         deadline = time.monotonic() + timeout_s
-        while self._status is before and time.monotonic() < deadline and not self._lost():
+        while self._status is before and time.monotonic() < deadline and not self.lost():
             time.sleep(0.005)
         return self.status()
 
-    def _lost(self) -> bool:
-        return self._closed.is_set() or time.monotonic() - self._last_heard > SILENCE_S
-
     def lost(self) -> bool:
-        return self._lost()
+        return self._closed.is_set() or time.monotonic() - self._last_heard > SILENCE_S
 
     # --- VehicleLink -------------------------------------------------------------
 
@@ -278,7 +269,7 @@ class TcpLink:
             self._event_queue.get()
         reply = self._request({"type": "command", "command": encode_command(command)})
         if reply.get("type") != "accepted":
-            return "the vehicle does not answer" if self._lost() else str(reply.get("reason"))
+            return "the vehicle does not answer" if self.lost() else str(reply.get("reason"))
         self._command_id = reply["id"]
         return None
 
@@ -305,7 +296,7 @@ class TcpLink:
 
     def wait(self, seconds: float) -> LinkStatus:
         start = self.status().time_s
-        while self.status().time_s - start < seconds and not self._lost():
+        while self.status().time_s - start < seconds and not self.lost():
             time.sleep(0.02)
         return self.status()
 
@@ -328,32 +319,11 @@ class TcpLink:
         self.refresh()
 
     def observe(self, observer: SampleObserver) -> None:
+        """Every control step's sample, from the telemetry (subscribed on the first)."""
         self._observers.append(observer)
-
-    @staticmethod
-    def _sample(status: LinkStatus) -> StepSample:
-        # Without the telemetry: one sample per status message (every 0.25 s), with
-        # what the message carries; orders, volts and the gyro are not in it.
-        nan = math.nan
-        truth = status.truth
-        return StepSample(
-            status.time_s,
-            status.x_m,
-            status.y_m,
-            status.heading_rad,
-            nan if truth is None else truth.x_m,
-            nan if truth is None else truth.y_m,
-            nan if truth is None else truth.heading_rad,
-            nan,
-            nan,
-            status.left_speed_mps,
-            status.right_speed_mps,
-            nan,
-            nan,
-            nan,
-            nan,
-            nan if status.covariance is None else status.covariance.radius95_m,
-        )
+        if not self._telemetry:
+            self._telemetry = True
+            self._request({"type": "subscribe", "telemetry": True})
 
     def place_simulated(self, pose: Pose) -> str | None:
         """Put a simulated vehicle at a site pose; the reason when refused."""

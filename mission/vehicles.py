@@ -169,9 +169,7 @@ def open_vehicle(
     except OSError as exc:
         raise VehicleOpenError(f"cannot read the secret file {secret_file}: {exc}") from None
     try:
-        link = TcpLink.connect(
-            host, port, secret=secret, holder=f"trackpilot run {plan.name!r}", telemetry=True
-        )
+        link = TcpLink.connect(host, port, secret=secret, holder=f"trackpilot run {plan.name!r}")
     except ControlRefused as exc:
         raise VehicleOpenError(f"the vehicle at {address} is not free: {exc}") from None
     except (OSError, ValueError) as exc:
