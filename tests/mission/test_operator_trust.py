@@ -99,6 +99,33 @@ def _meta(plan_path, address):
     return RunMeta(str(plan_path), plan_hash(plan_path), seed=1, vehicle=address)
 
 
+def _new_run(served, tmp_path, plan_path=SMALL):
+    """A new run directory and a link to ``served`` holding control, as `run` opens them."""
+    plan = load_plan(plan_path).plan
+    meta = _meta(plan_path, served.address)
+    run_dir = start_run(tmp_path / "run", plan.name, meta)
+    return run_dir, meta, open_vehicle(served.address, plan, checkpoint=None, meta=meta)
+
+
+def _in_background(run_dir, meta, link):
+    """The mission in a thread; its report lands in the dict under "r"."""
+    report = {}
+    thread = threading.Thread(
+        target=lambda: report.setdefault("r", _mission(SMALL, run_dir, link, meta))
+    )
+    thread.start()
+    return thread, report
+
+
+def _resume(served, run_dir, plan_path=SMALL):
+    """Resume the run in ``run_dir`` on ``served``, as `run --resume` does; the report."""
+    plan = load_plan(plan_path).plan
+    steps = len(compile_plan(plan, check_plan(plan).items))
+    again, meta, checkpoint = resume_run(run_dir.path, plan_hash(plan_path), steps, seed=1)
+    link = open_vehicle(served.address, plan, checkpoint=checkpoint, meta=meta)
+    return _mission(plan_path, again, link, meta, checkpoint)
+
+
 def _wait_for(predicate, timeout_s=60.0):
     deadline = time.monotonic() + timeout_s
     while not predicate():
@@ -114,15 +141,8 @@ def _logged(run_dir, event):
 def test_an_observer_cannot_command_while_a_mission_holds_control_even_during_work(
     served, tmp_path
 ):
-    plan = load_plan(SMALL).plan
-    meta = _meta(SMALL, served.address)
-    run_dir = start_run(tmp_path / "run", plan.name, meta)
-    link = open_vehicle(served.address, plan, checkpoint=None, meta=meta)
-    report = {}
-    mission = threading.Thread(
-        target=lambda: report.setdefault("r", _mission(SMALL, run_dir, link, meta))
-    )
-    mission.start()
+    run_dir, meta, link = _new_run(served, tmp_path)
+    mission, report = _in_background(run_dir, meta, link)
     try:
         _wait_for(lambda: _logged(run_dir, "work_start"))
         # The robot works with the legs down and the vehicle idle: nobody may touch it.
@@ -212,15 +232,8 @@ def test_the_lease_lapses_when_the_heartbeat_stops_and_the_vehicle_stops(served)
 @pytest.mark.parametrize("kill_at", ["step_start", "work_start"])
 def test_resume_after_a_restart_is_refused_until_relocalised(tmp_path, kill_at):
     first = Served()
-    plan = load_plan(SMALL).plan
-    meta = _meta(SMALL, first.address)
-    run_dir = start_run(tmp_path / "run", plan.name, meta)
-    link = open_vehicle(first.address, plan, checkpoint=None, meta=meta)
-    report = {}
-    mission = threading.Thread(
-        target=lambda: report.setdefault("r", _mission(SMALL, run_dir, link, meta))
-    )
-    mission.start()
+    run_dir, meta, link = _new_run(first, tmp_path)
+    mission, report = _in_background(run_dir, meta, link)
     # Kill the server at a moment of the mission: after its fourth step began, or
     # during a station's work.
     count = 4 if kill_at == "step_start" else 1
@@ -238,11 +251,8 @@ def test_resume_after_a_restart_is_refused_until_relocalised(tmp_path, kill_at):
     second = Served()
     try:
         second.vehicle.place(stood, legs_down=first.vehicle.legs_travel >= 1.0)
-        steps = len(compile_plan(plan, check_plan(plan).items))
-        run_dir2, meta2, checkpoint = resume_run(run_dir.path, meta.plan_hash, steps, seed=1)
         kept = run_dir.checkpoint_path.read_text()
-        link2 = open_vehicle(second.address, plan, checkpoint=checkpoint, meta=meta2)
-        refused = _mission(SMALL, run_dir2, link2, meta2, checkpoint)
+        refused = _resume(second, run_dir)
         assert refused.cause is StopCause.REFUSED
         assert "does not know where it stands" in refused.reason
         assert "restarted" in refused.reason and "set-pose" in refused.reason
@@ -252,9 +262,7 @@ def test_resume_after_a_restart_is_refused_until_relocalised(tmp_path, kill_at):
         surveyor = TcpLink.connect("127.0.0.1", second.server.port, holder="survey")
         assert surveyor.execute(SetPose(stood)).kind == "done"
         surveyor.close()
-        run_dir3, meta3, checkpoint = resume_run(run_dir.path, meta.plan_hash, steps, seed=1)
-        link3 = open_vehicle(second.address, plan, checkpoint=checkpoint, meta=meta3)
-        done = _mission(SMALL, run_dir3, link3, meta3, checkpoint)
+        done = _resume(second, run_dir)
         assert done.completed, done.reason
         assert [s.id for s in done.stations] == ["A", "B", "C"]
         assert all(s.work == "done" for s in done.stations)
@@ -268,19 +276,13 @@ def test_resume_after_a_restart_is_refused_until_relocalised(tmp_path, kill_at):
 
 def test_resume_refuses_another_vehicle(tmp_path):
     first = Served(unit="unit-7")
-    plan = load_plan(SMALL).plan
-    meta = _meta(SMALL, first.address)
-    run_dir = start_run(tmp_path / "run", plan.name, meta)
-    link = open_vehicle(first.address, plan, checkpoint=None, meta=meta)
+    run_dir, meta, link = _new_run(first, tmp_path)
     r = _mission(SMALL, run_dir, link, meta, should_stop=lambda: _logged(run_dir, "work_done"))
     first.kill()
     assert r.cause is StopCause.OPERATOR and "--resume" in r.reason
     other = Served(unit="unit-9")
     try:
-        steps = len(compile_plan(plan, check_plan(plan).items))
-        run_dir2, meta2, checkpoint = resume_run(run_dir.path, meta.plan_hash, steps, seed=1)
-        link2 = open_vehicle(other.address, plan, checkpoint=checkpoint, meta=meta2)
-        refused = _mission(SMALL, run_dir2, link2, meta2, checkpoint)
+        refused = _resume(other, run_dir)
         assert refused.cause is StopCause.REFUSED and "'unit-9'" in refused.reason
     finally:
         other.kill()
@@ -290,10 +292,7 @@ def test_a_plan_with_checks_is_refused_by_a_paper_server_before_the_first_move(t
     paper = Served(controller="paper")
     try:
         checked_plan = ROOT / "plans" / "checked" / "tight-room-door.yaml"
-        plan = load_plan(checked_plan).plan
-        meta = _meta(checked_plan, paper.address)
-        run_dir = start_run(tmp_path / "run", plan.name, meta)
-        link = open_vehicle(paper.address, plan, checkpoint=None, meta=meta)
+        run_dir, meta, link = _new_run(paper, tmp_path, checked_plan)
         at_start = paper.vehicle.truth
         report = _mission(checked_plan, run_dir, link, meta)
         assert report.cause is StopCause.REFUSED
