@@ -125,6 +125,7 @@ class Prediction:
     def to_json(self) -> dict[str, object]:
         return {
             "runs": self.runs,
+            "controller": "paper",  # the one the batch simulator models
             "tolerance_m": self.tolerance_m,
             "stations": [s.to_json() for s in self.stations],
             "vehicle_steps_per_s": round(self.vehicle_steps_per_s),

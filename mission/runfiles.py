@@ -103,7 +103,7 @@ class RunDir:
     def read_checkpoint(self) -> Checkpoint | None:
         if not self.checkpoint_path.exists():
             return None
-        return Checkpoint.from_json(json.loads(self.checkpoint_path.read_text(encoding="utf-8")))
+        return Checkpoint.from_json(_json_object(self.checkpoint_path))
 
     def write_report(self, data: dict[str, Any]) -> None:
         self._atomic(self.report_path, data)
@@ -235,14 +235,22 @@ def start_run(out: Path | None, plan_name: str, meta: RunMeta) -> RunDir:
 
 def _read_meta(path: Path, *, seed: int) -> RunMeta:
     """``run.json`` of the run in ``path`` (OSError, ValueError, TypeError when unreadable)."""
-    return RunMeta.from_json(json.loads((path / "run.json").read_text(encoding="utf-8")), seed=seed)
+    return RunMeta.from_json(_json_object(path / "run.json"), seed=seed)
+
+
+def _json_object(path: Path) -> dict[str, Any]:
+    """The JSON object in ``path`` (ValueError when the file holds anything else)."""
+    data = json.loads(path.read_text(encoding="utf-8"))
+    if not isinstance(data, dict):
+        raise ValueError(f"{path.name} holds a JSON {type(data).__name__}, not an object")
+    return data
 
 
 def recorded_vehicle(path: Path) -> str | None:
     """The vehicle the run in ``path`` ran on, or None when its run.json cannot be read."""
     try:
         return _read_meta(path, seed=0).vehicle
-    except (OSError, ValueError, TypeError, AttributeError):
+    except (OSError, ValueError, TypeError):
         return None
 
 

@@ -32,7 +32,8 @@ def predict(
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the prediction as JSON.")] = False,
 ) -> None:
-    """Predict each station's error: N simulated missions on units of the vehicle profile."""
+    """Predict each station's error: N simulated missions on units of the vehicle profile,
+    driven by the paper's controller (the batch simulator models that one only)."""
     p, checked = valid_plan(plan, "is not valid; fix it first (trackpilot validate)")
     unit = load_calibrated_unit(calibration)
     result = predict_plan(p, checked, runs=runs, seed=seed, unit=unit)
@@ -41,7 +42,8 @@ def predict(
         return
     who = f" of the unit of {calibration.name}" if calibration is not None else ""
     table = Table(
-        title=f"{p.name}: {runs} simulated missions{who}, tolerance ±{p.tolerance_m * 1000:.0f} mm",
+        title=f"{p.name}: {runs} simulated missions{who} with the paper's controller, "
+        f"tolerance ±{p.tolerance_m * 1000:.0f} mm",
         box=box.SIMPLE_HEAD,
         pad_edge=False,
     )

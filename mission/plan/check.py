@@ -15,6 +15,7 @@ from enum import Enum
 import numpy as np
 import shapely
 
+from mission.plan import accuracy
 from mission.plan.findings import Finding, Mark
 from mission.plan.geometry import ItemGeometry, footprint, trace_route
 from mission.plan.landmarks import SightingParams, sight_problem, unfixed_axis
@@ -30,17 +31,10 @@ MAX_FINDINGS_PER_ITEM = 10
 
 @dataclass(frozen=True, kw_only=True)
 class EstimateParams:
-    """What the duration estimate and the first-order accuracy budget assume.
+    """What the duration estimate and the desk accuracy estimate assume (the latter's
+    error sources come from the vehicle profile: ``mission.plan.accuracy``)."""
 
-    The accuracy budget adds the paper's figures in quadrature since the start:
-    ±10 mm per 1.5 m of line, ±30 mm per turn, and the slack's extra error at each
-    reversal (three times a line's). It is a desk estimate for warnings; the
-    simulator measures the real thing.
-    """
-
-    line_error_m_per_m: float = 0.010 / 1.5  # paper: ±10 mm after a 1.5 m line
     turn_error_m: float = 0.030  # paper: ±30 mm after a curve
-    reversal_error_m: float = 0.020  # slack: about three times a line's error
     legs_travel_s: float = 3.0  # assumption: one leg stroke
     check_error_m: float = 0.002  # after a landmark check: the robot's millimetre sightings
     check_time_s: float = 10.0  # assumption: the robot sights its landmarks
@@ -215,7 +209,14 @@ def check_plan(
     findings += _clearance_findings(plan, items, things, sweep)
     findings += _station_findings(plan, items)
     findings += _check_findings(plan, items, things)
-    predicted = _accuracy_budget(plan, estimate)
+    desk = accuracy.desk_accuracy(
+        plan,
+        items,
+        params=params,
+        turn_error_m=estimate.turn_error_m,
+        check_error_m=estimate.check_error_m,
+    )
+    predicted = {sid: d.radius95_m for sid, d in desk.items()}
     findings += _warnings(plan, predicted if desk_accuracy else {}, estimate)
     findings.sort(key=lambda f: (f.line, f.column, f.severity))
     return CheckResult(
@@ -488,30 +489,6 @@ def _check_findings(plan: Plan, items: list[ItemGeometry], things: list[Thing]) 
     return findings
 
 
-def _accuracy_budget(plan: Plan, e: EstimateParams) -> dict[str, float]:
-    """First-order predicted error at each station (see :class:`EstimateParams`)."""
-    var = 0.0
-    last_direction = 0.0
-    out: dict[str, float] = {}
-    for item in plan.route:
-        if isinstance(item, LineItem):
-            direction = math.copysign(1.0, item.distance_m)
-            var += (e.line_error_m_per_m * abs(item.distance_m)) ** 2
-            if last_direction and direction != last_direction:
-                var += e.reversal_error_m**2
-            last_direction = direction
-        elif isinstance(item, TurnItem):
-            var += e.turn_error_m**2
-            if last_direction < 0:
-                var += e.reversal_error_m**2  # turns drive forward: after a reverse, slack
-            last_direction = 1.0
-        elif isinstance(item, CheckItem):
-            var = e.check_error_m**2
-        else:
-            out.setdefault(item.id, math.sqrt(var))
-    return out
-
-
 def _warnings(plan: Plan, predicted: dict[str, float], e: EstimateParams) -> list[Finding]:
     findings: list[Finding] = []
     last_direction = 0.0
@@ -563,8 +540,8 @@ def _warnings(plan: Plan, predicted: dict[str, float], e: EstimateParams) -> lis
                         item.mark,
                         "warning",
                         f"station {item.id} may miss its ±{plan.tolerance_m * 1000:.0f} "
-                        f"mm tolerance: dead reckoning predicts about "
-                        f"±{error * 1000:.0f} mm here; add a landmark check "
+                        f"mm tolerance: dead reckoning may leave it up to "
+                        f"{error * 1000:.0f} mm off (95 %); add a landmark check "
                         "or shorten the route to it",
                     )
                 )

@@ -271,6 +271,27 @@ def test_resume_refuses_a_changed_plan(tmp_path):
     assert result.exit_code == 2 and "has changed" in result.output
 
 
+def test_resume_refuses_damaged_run_files(tmp_path):
+    out = tmp_path / "r"
+    first = runner.invoke(app, ["run", str(SMALL), "--out", str(out), "--fail-station", "B"])
+    assert first.exit_code == 1
+    files = {n: (out / n).read_text(encoding="utf-8") for n in ("run.json", "checkpoint.json")}
+    for name, damage, says in (
+        ("run.json", "[1, 2]", "run.json holds a JSON list, not an object"),
+        ("checkpoint.json", "42", "checkpoint.json holds a JSON int, not an object"),
+        ("checkpoint.json", '{"plan_hash": "x"}', "it lacks 'next_step'"),
+        ("run.json", "{not json", "cannot be read"),
+    ):
+        (out / name).write_text(damage, encoding="utf-8")
+        result = runner.invoke(app, ["run", str(SMALL), "--resume", str(out)])
+        assert result.exit_code == 2 and says in result.output, (name, result.output)
+        assert "Traceback" not in result.output
+        (out / name).write_text(files[name], encoding="utf-8")
+    # Put back, the run resumes.
+    result = runner.invoke(app, ["run", str(SMALL), "--resume", str(out)])
+    assert result.exit_code == 0, result.output
+
+
 def test_resume_via_the_cli_after_a_robot_failure(tmp_path):
     out = tmp_path / "r"
     first = runner.invoke(app, ["run", str(SMALL), "--out", str(out), "--fail-station", "C"])

@@ -327,7 +327,9 @@ def test_a_tcp_recording_holds_the_in_process_entities_at_the_same_rate(served, 
     assert rate(b, remote) == pytest.approx(rate(a, local), rel=0.05)
 
 
-def test_verdicts_of_a_checked_run_and_of_the_papers_unchecked_one(tmp_path):
+def test_verdicts_of_a_checked_run_and_of_the_papers_unchecked_one(
+    tmp_path, office_floor_prediction
+):
     checked = runner.invoke(
         app,
         [
@@ -356,12 +358,8 @@ def test_verdicts_of_a_checked_run_and_of_the_papers_unchecked_one(tmp_path):
     )
     assert paper.exit_code == 5, paper.output
     stations = json.loads(paper.stdout)["stations"]
-    predicted = json.loads(
-        runner.invoke(
-            app, ["predict", str(ROOT / "plans/office-floor.yaml"), "--runs", "200", "--json"]
-        ).stdout
-    )
-    misses = {s["id"] for s in predicted["stations"] if s["p_within_tolerance"] < 0.95}
+    _, _, prediction = office_floor_prediction
+    misses = {s.id for s in prediction.stations if s.p_within_tolerance < 0.95}
     assert misses
     for s in stations:
         if s["id"] in misses:

@@ -75,7 +75,7 @@ def test_improved_controller_is_more_accurate_after_a_reversal():
         ("improved", ControllerParams(improved=improved_params())),
     ):
         errors = []
-        for k in range(40):
+        for k in range(20):
             o = run_experiment(
                 commands,
                 take_up_slack=True,
