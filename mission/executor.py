@@ -192,24 +192,78 @@ class StationResult:
 
     @staticmethod
     def from_json(data: dict[str, Any]) -> StationResult:
-        def pose(p: dict[str, float] | None) -> tuple[float, float, float] | None:
+        """A result as the checkpoint keeps it; ValueError saying what is wrong."""
+
+        def number(value: object, what: str) -> float:
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"{what} must be a number, not {value!r}")
+            if not math.isfinite(value):
+                raise ValueError(f"{what} must be finite")
+            return float(value)
+
+        def pose(p: object, what: str) -> tuple[float, float, float] | None:
             if p is None:
                 return None
-            return (p["x_m"], p["y_m"], math.radians(p["heading_deg"]))
+            if not isinstance(p, dict):
+                raise ValueError(f"{what} must be an object with x_m, y_m, heading_deg")
+            return (
+                number(p.get("x_m"), f"{what}.x_m"),
+                number(p.get("y_m"), f"{what}.y_m"),
+                math.radians(number(p.get("heading_deg"), f"{what}.heading_deg")),
+            )
 
-        work = data["work"]
-        return StationResult(
-            data["id"],
-            pose(data["estimated"]),
-            pose(data["measured"]),
-            "pending" if work == "skipped" else work,  # older run files' word for it
-            data.get("time_s", 0.0),
+        def optional(value: object, what: str) -> float | None:
+            return None if value is None else number(value, what)
+
+        said = data.get("work")
+        said = "pending" if said == "skipped" else said  # older run files' word for it
+        works: dict[object, WorkResult] = {
+            "pending": "pending",
+            "done": "done",
+            "failed": "failed",
+            "interrupted": "interrupted",
+        }
+        if said not in works:
+            raise ValueError(f"work must be pending, done, failed or interrupted, not {said!r}")
+        work = works[said]
+        sid = data.get("id")
+        if not isinstance(sid, str):
+            raise ValueError(f"id must be a station id, not {sid!r}")
+        at = data.get("planned")
+        if at is not None and not isinstance(at, dict):
+            raise ValueError("planned must be an object with x_m, y_m")
+        planned = (
             None
-            if data.get("planned") is None
-            else (data["planned"]["x_m"], data["planned"]["y_m"]),
-            data.get("uncertainty_m"),
-            data.get("tolerance_m"),
+            if at is None
+            else (number(at.get("x_m"), "planned.x_m"), number(at.get("y_m"), "planned.y_m"))
         )
+        return StationResult(
+            sid,
+            pose(data.get("estimated"), "estimated"),
+            pose(data.get("measured"), "measured"),
+            work,
+            number(data.get("time_s", 0.0), "time_s"),
+            planned,
+            optional(data.get("uncertainty_m"), "uncertainty_m"),
+            optional(data.get("tolerance_m"), "tolerance_m"),
+        )
+
+
+def restore_results(checkpoint: Checkpoint, plan: Plan) -> dict[str, StationResult]:
+    """The station results a checkpoint holds; ValueError naming the station and what
+    is wrong with it (an edited or damaged checkpoint is not trusted)."""
+    known = {s.id for s in plan.stations}
+    results = {}
+    for sid, data in checkpoint.stations.items():
+        if sid not in known:
+            raise ValueError(f"station {sid!r} is not in the plan")
+        try:
+            results[sid] = StationResult.from_json(data)
+        except ValueError as exc:
+            raise ValueError(f"station {sid}: {exc}") from None
+        if results[sid].id != sid:
+            raise ValueError(f"station {sid}: its result names {results[sid].id!r}")
+    return results
 
 
 @dataclass
@@ -301,7 +355,7 @@ class Executor:
         elapsed_before = 0.0
         if checkpoint is not None:
             start_index = checkpoint.next_step
-            results = {k: StationResult.from_json(v) for k, v in checkpoint.stations.items()}
+            results = restore_results(checkpoint, self.plan)
             elapsed_before = checkpoint.elapsed_s
         started_s = self.link.status().time_s - elapsed_before
         refused = missing_capability(self.plan.name, self.steps, self.link.capabilities)

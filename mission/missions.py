@@ -8,6 +8,7 @@ way the run ends.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -57,9 +58,11 @@ def carry_out(
     should_stop: Callable[[], bool],
     progress: Progress | None = None,
     on_serving: Callable[[str], None] | None = None,
+    closing: threading.Event | None = None,
 ) -> MissionReport:
     """Carry the plan out from the start or the checkpoint; the report. The link is
-    closed and every observer's file finished, whatever way the run ends."""
+    closed and every observer's file finished, whatever way the run ends; ``closing``
+    is set while they are (an abort must wait for it)."""
     recorder = _recorder(run, on_serving) if run.record or run.view or run.serve else None
     robot = SimulatedRobot(
         run.run_dir.robot_journal,
@@ -83,6 +86,8 @@ def carry_out(
     try:
         return executor.run_mission(run.checkpoint)
     finally:
+        if closing is not None:
+            closing.set()
         run.link.close()
         if odometry is not None:
             odometry.write(run.run_dir.path / run.meta.numbered("odometry", ".npz"))

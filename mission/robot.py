@@ -8,8 +8,6 @@ resumed mission neither repeats nor skips a station.
 
 from __future__ import annotations
 
-import json
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +17,7 @@ import numpy as np
 
 from mission.plan.landmarks import SightingParams, sightings
 from mission.plan.model import Landmark
+from mission.runfiles import append_record, robot_done
 from vehicle.fusion import Measurement
 
 if TYPE_CHECKING:
@@ -83,22 +82,13 @@ class SimulatedRobot:
         self._order: WorkOrder | None = None
         self._started_s = 0.0
         self._done: set[str] = set()
-        if journal is not None and journal.exists():
-            for line in journal.read_text(encoding="utf-8").splitlines():
-                try:
-                    record = json.loads(line)
-                except json.JSONDecodeError:
-                    continue  # a torn last line
-                if record.get("event") == "done":
-                    self._done.add(str(record["station"]))
+        if journal is not None:
+            self._done = robot_done(journal)  # resume_run has checked it
 
     def _write(self, record: dict[str, object]) -> None:
         if self._journal is None:
             return
-        with self._journal.open("a", encoding="utf-8") as f:
-            f.write(json.dumps(record) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
+        append_record(self._journal, record)
 
     def start(self, order: WorkOrder, now_s: float) -> None:
         self._order = order

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import re
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -25,6 +26,7 @@ __all__ = [
     "RunDir",
     "RunDirError",
     "RunMeta",
+    "append_record",
     "plan_hash",
     "read_log",
     "recorded_vehicle",
@@ -51,6 +53,54 @@ def read_log(path: Path) -> Iterator[dict[str, Any]]:
             if k == len(lines) - 1:
                 return  # torn by a crash mid-write
             raise
+
+
+def robot_done(path: Path) -> set[str]:
+    """The stations the robot's journal says are done; ValueError naming the line when
+    the journal is damaged (a torn last line, what a crash leaves, is skipped)."""
+    if not path.exists():
+        return set()
+    lines = path.read_text(encoding="utf-8", errors="replace").split("\n")
+    done = set()
+    for k, line in enumerate(lines):
+        if not line:
+            continue
+        try:
+            record = json.loads(line)
+        except ValueError:
+            if k == len(lines) - 1:
+                break  # torn by a crash mid-write
+            raise ValueError(f"{path.name} line {k + 1} is not JSON") from None
+        if not (
+            isinstance(record, dict)
+            and isinstance(record.get("event"), str)
+            and isinstance(record.get("station"), str)
+        ):
+            raise ValueError(f"{path.name} line {k + 1} is not a robot record (event, station)")
+        if record["event"] == "done":
+            done.add(record["station"])
+    return done
+
+
+TAIL_BYTES = 1 << 16  # a record is far shorter: the last newline is within this
+
+
+def append_record(path: Path, record: dict[str, Any]) -> None:
+    """Append one JSON line, durably. A torn last line (a crash mid-write) is cut off
+    first, so that the new record starts a line of its own: the fragment was never a
+    record."""
+    data = (json.dumps(record, separators=(",", ":")) + "\n").encode("utf-8")
+    with path.open("ab+") as f:
+        size = f.seek(0, os.SEEK_END)
+        if size:
+            f.seek(max(0, size - TAIL_BYTES))
+            tail = f.read()
+            if not tail.endswith(b"\n"):
+                cut = tail.rfind(b"\n")
+                f.truncate(size - len(tail) + cut + 1 if cut >= 0 else max(0, size - len(tail)))
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
 
 
 @dataclass
@@ -89,10 +139,7 @@ class RunDir:
         return self.path / "robot.jsonl"
 
     def log(self, record: dict[str, Any]) -> None:
-        with self.log_path.open("a", encoding="utf-8") as f:
-            f.write(json.dumps(record, separators=(",", ":")) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
+        append_record(self.log_path, record)
 
     def write_meta(self, meta: RunMeta) -> None:
         (self.path / "run.json").write_text(json.dumps(meta.to_json(), indent=1), encoding="utf-8")
@@ -160,20 +207,46 @@ class Checkpoint:
         """Read ``checkpoint.json`` (KeyError, TypeError or ValueError when damaged)."""
         truth = data.get("truth")
         cov = data.get("covariance")
+        next_step = data["next_step"]
+        if isinstance(next_step, bool) or not isinstance(next_step, int) or next_step < 0:
+            raise ValueError(f"next_step must be a step number (0 or more), not {next_step!r}")
+        stations = data["stations"]
+        if not isinstance(stations, dict) or not all(
+            isinstance(k, str) and isinstance(v, dict) for k, v in stations.items()
+        ):
+            raise ValueError("stations must map each station id to its result")
+        elapsed = _finite(data.get("elapsed_s", 0.0), "elapsed_s")
+        if elapsed < 0:
+            raise ValueError(f"elapsed_s must not be negative, not {elapsed}")
         return Checkpoint(
             plan_hash=str(data["plan_hash"]),
             plan_name=str(data.get("plan_name", "")),
-            next_step=int(data["next_step"]),
-            stations=dict(data["stations"]),
-            estimated=Pose(*map(float, data["estimated"])),
-            truth=None if not truth else Pose(*map(float, truth)),
+            next_step=next_step,
+            stations=dict(stations),
+            estimated=Pose(*_finite_list(data["estimated"], "estimated", 3)),
+            truth=None if not truth else Pose(*_finite_list(truth, "truth", 3)),
             legs=LegPosition(data.get("legs", "between")),
-            elapsed_s=float(data.get("elapsed_s", 0.0)),
+            elapsed_s=elapsed,
             unit=str(data.get("unit", "")),
             session=str(data.get("session", "")),
             pose_known=data.get("pose_known") is not False,
-            covariance=None if not cov else PoseCovariance(*map(float, cov)),
+            covariance=None if not cov else PoseCovariance(*_finite_list(cov, "covariance", 4)),
         )
+
+
+def _finite(value: object, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"{what} must be a number, not {value!r}")
+    number = float(value)
+    if not math.isfinite(number):
+        raise ValueError(f"{what} must be finite, not {value!r}")
+    return number
+
+
+def _finite_list(value: object, what: str, n: int) -> list[float]:
+    if not isinstance(value, list) or len(value) != n:
+        raise ValueError(f"{what} must be a list of {n} numbers")
+    return [_finite(v, what) for v in value]
 
 
 class RunDirError(Exception):
@@ -223,14 +296,52 @@ class RunMeta:
 def start_run(out: Path | None, plan_name: str, meta: RunMeta) -> RunDir:
     """A new run directory (``out``, or ``runs/<timestamp>-<plan>/``) with its ``run.json``."""
     if out is not None and out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise RunDirError(f"{out} exists and is not empty: choose another --out, or --resume it")
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        run_dir = RunDir(out)
-    else:
-        run_dir = RunDir.create(Path("runs"), plan_name)
-    run_dir.write_meta(meta)
+        if not _never_started(out):
+            raise RunDirError(
+                f"{out} exists and is not empty: choose another --out, or --resume it"
+            )
+        # A run that failed before its first checkpoint (a refused link, a kill at
+        # start-up) carried nothing out: its directory is used again.
+        for name in _RUN_FILES:
+            for stale in out.glob(name):
+                stale.unlink()
+    try:
+        if out is not None:
+            out.mkdir(parents=True, exist_ok=True)
+            run_dir = RunDir(out)
+        else:
+            run_dir = RunDir.create(Path("runs"), plan_name)
+        run_dir.write_meta(meta)
+    except OSError as exc:
+        where = out if out is not None else Path("runs")
+        raise RunDirError(
+            f"cannot create the run directory in {where}: {exc.strerror or exc}; "
+            "choose another --out"
+        ) from None
     return run_dir
+
+
+# What a run writes into its directory (and nothing else).
+_RUN_FILES = (
+    "run.json",
+    "run.jsonl",
+    "robot.jsonl",
+    "report.json",
+    "checkpoint.json",
+    "*.tmp",
+    "recording*.rrd",
+    "odometry*.npz",
+)
+
+
+def _never_started(path: Path) -> bool:
+    """A run directory with a run.json, no checkpoint, and nothing but run files."""
+    if not path.is_dir() or not (path / "run.json").is_file():
+        return False
+    if (path / "checkpoint.json").exists():
+        return False
+    ours = {p for name in _RUN_FILES for p in path.glob(name)}
+    return all(p in ours for p in path.iterdir())
 
 
 def _read_meta(path: Path, *, seed: int) -> RunMeta:
@@ -255,10 +366,16 @@ def recorded_vehicle(path: Path) -> str | None:
 
 
 def resume_run(
-    path: Path, plan_hash: str, steps: int, *, seed: int
+    path: Path,
+    plan_hash: str,
+    steps: int,
+    *,
+    seed: int,
+    check: Callable[[Checkpoint], object] | None = None,
 ) -> tuple[RunDir, RunMeta, Checkpoint]:
     """The run in ``path``, its metadata (one more resume) and its checkpoint, when the
-    plan is unchanged and the run not yet complete."""
+    plan is unchanged and the run not yet complete; ``check`` (ValueError when the
+    checkpoint's content does not fit the plan) runs before anything is written."""
     run_dir = RunDir(path)
     meta_path = path / "run.json"
     if not meta_path.exists():
@@ -273,14 +390,33 @@ def resume_run(
     except (OSError, ValueError, TypeError) as exc:
         raise RunDirError(f"{path}: its run.json or checkpoint cannot be read: {exc}") from None
     if checkpoint is None:
-        raise RunDirError(f"{path} has no checkpoint to resume from")
+        raise RunDirError(
+            f"{path} has no checkpoint: the run stopped before its first step was done, "
+            f"so nothing of it was carried out; start it again with --out {path}"
+        )
     if checkpoint.plan_hash != plan_hash:
         raise RunDirError(
             f"the plan has changed since the run in {path} started (its hash differs): "
             "a changed plan cannot be resumed; start a new run"
         )
-    if checkpoint.next_step >= steps:
+    if checkpoint.next_step > steps:
+        raise RunDirError(
+            f"{path}: its checkpoint is damaged (next_step {checkpoint.next_step} is beyond "
+            f"the plan's {steps} steps): start a new run"
+        )
+    if checkpoint.next_step == steps:
         raise RunDirError(f"the run in {path} has already completed")
+    try:
+        robot_done(run_dir.robot_journal)
+    except (OSError, ValueError) as exc:
+        raise RunDirError(f"{path}: the robot's journal is damaged: {exc}") from None
+    if check is not None:
+        try:
+            check(checkpoint)
+        except ValueError as exc:
+            raise RunDirError(
+                f"{path}: its checkpoint is damaged ({exc}): start a new run"
+            ) from None
     meta.resumes += 1
     run_dir.write_meta(meta)
     return run_dir, meta, checkpoint

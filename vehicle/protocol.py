@@ -36,6 +36,7 @@ __all__ = [
     "encode_command",
     "encode_line",
     "encode_status",
+    "finite_number",
 ]
 
 PROTOCOL_VERSION = 2
@@ -109,13 +110,26 @@ def _decode_measurement(data: object) -> Measurement:
     return cls(**values)
 
 
+def finite_number(value: object) -> float | None:
+    """``value`` as a float when it is a finite JSON number, else None (an integer
+    beyond a float's range included)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
+
+
 def _number(data: dict[str, Any], key: str, *, optional: bool = False) -> float | None:
     value = data.get(key)
     if value is None and optional:
         return None
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    number = finite_number(value)
+    if number is None:
         raise ProtocolError(f"'{key}' must be a finite number")
-    return float(value)
+    return number
 
 
 def decode_command(data: object) -> Command:

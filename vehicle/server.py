@@ -16,19 +16,26 @@ Safety rules, all enforced here:
   and what its controller can do, so that a client never resumes on another
   vehicle or sends a plan the controller cannot carry out.
 
-Threads: one accepts connections, one per client reads its lines, one broadcasts
-the runtime's events and status and watches the heartbeat. None of them ever
-blocks the runtime: it only ever puts into queues.
+Threads: one accepts connections; per client one reads its lines and one writes
+from a bounded queue, so a client that does not read is dropped instead of
+holding up the others; one broadcasts the runtime's events and status; one
+watches the heartbeat and touches no socket, so no client can delay it. None of
+them ever blocks the runtime: it only ever puts into queues. The network side is
+bounded: a connection limit (the oldest unauthenticated connection makes room for
+a new one), a deadline to authenticate and for each line, the first bad message
+closes an unauthenticated connection, and a message rate per client
+(docs/protocol.md argues the choice).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import hmac
 import ipaddress
 import json
-import math
+import logging
 import queue
 import secrets
 import socket
@@ -51,6 +58,7 @@ from vehicle.protocol import (
     encode_command,
     encode_line,
     encode_status,
+    finite_number,
 )
 from vehicle.runtime import Runtime
 from vehicle.status import EventKind, State, Status
@@ -58,6 +66,9 @@ from vehicle.status import EventKind, State, Status
 __all__ = ["TELEMETRY_COLUMNS", "ServerConfig", "VehicleServer", "is_loopback", "telemetry_row"]
 
 TELEMETRY_PERIOD_S = 0.1  # telemetry rows go out in batches this often
+WATCH_PERIOD_S = 0.02  # the heartbeat watch's period
+ACCEPT_RETRY_S = 0.5  # after the accept failed for lack of resources (too many open files)
+LOG = logging.getLogger("trackpilot.server")
 TELEMETRY_COLUMNS = [
     "time_s",
     "x_m",
@@ -102,6 +113,13 @@ class ServerConfig:
     heartbeat_timeout_s: float = 1.0  # ros2_control stops 0.5 s after its last command
     status_period_s: float = 0.25
     client_send_timeout_s: float = 1.0
+    max_clients: int = 32  # connections at once, authenticated or not
+    auth_deadline_s: float = 5.0  # to authenticate after the hello
+    line_deadline_s: float = 10.0  # for a started line to end
+    max_messages_per_s: float = 50.0  # per client, averaged over a second
+    max_bad_messages: int = 10  # malformed messages an authenticated client may send
+    send_queue_messages: int = 256  # about 20 s of status and telemetry; beyond: dropped
+    send_buffer_bytes: int | None = None  # the sockets' send buffer (None: the system's)
 
 
 @dataclass
@@ -109,25 +127,68 @@ class _Client:
     sock: socket.socket
     address: str
     nonce: str
+    send_timeout_s: float = 1.0
     authenticated: bool = False
     last_seq: int = -1
     last_heartbeat: float = field(default_factory=time.monotonic)
-    lock: threading.Lock = field(default_factory=threading.Lock)
+    connected: float = field(default_factory=time.monotonic)
     alive: bool = True
     telemetry: bool = False  # subscribed to the per-step telemetry
     name: str = ""  # who holds control through this connection, as it said
+    bad_messages: int = 0
+    dropped: bool = False  # for not reading what it was sent
+    reading: bool = False  # a reader thread owns ``sock``
+    out: socket.socket | None = None  # the writer's duplicate of ``sock``
+    outbox: queue.Queue[bytes | None] = field(default_factory=lambda: queue.Queue(256))
 
     @property
     def holder(self) -> str:
         return f"{self.name or 'a client'} ({self.address})"
 
     def send(self, message: dict[str, Any]) -> None:
-        data = encode_line(message)
-        with self.lock:
-            try:
-                self.sock.sendall(data)
-            except OSError:
-                self.alive = False
+        """Queue ``message`` for the writer; a client whose queue is full does not read
+        what it is sent, and is dropped rather than let it hold up anyone."""
+        if not self.alive:
+            return
+        try:
+            self.outbox.put_nowait(encode_line(message))
+        except queue.Full:
+            LOG.warning("dropped %s: it does not read what the vehicle sends", self.address)
+            self.dropped = True
+            self.close()
+
+    def close(self) -> None:
+        """End the connection once what is queued has gone out (or could not)."""
+        self.alive = False
+        with contextlib.suppress(queue.Full):
+            self.outbox.put_nowait(None)
+        # A full queue: the writer may be stuck in a send; shutting down frees it.
+        if self.outbox.full():
+            with contextlib.suppress(OSError):
+                self.sock.shutdown(socket.SHUT_RDWR)
+
+    def write_loop(self) -> None:
+        # A socket of its own (the same connection): its send timeout is not the
+        # reader's receive timeout.
+        out = self.out if self.out is not None else self.sock
+        out.settimeout(self.send_timeout_s)
+        try:
+            while True:
+                data = self.outbox.get()
+                if data is None:
+                    break
+                out.sendall(data)
+        except OSError:
+            pass  # gone, or too slow to take one message within the send timeout
+        finally:
+            self.alive = False
+            with contextlib.suppress(OSError):
+                out.shutdown(socket.SHUT_RDWR)
+            with contextlib.suppress(OSError):
+                out.close()
+            if not self.reading:  # nobody else holds the connection
+                with contextlib.suppress(OSError):
+                    self.sock.close()
 
 
 class VehicleServer:
@@ -163,11 +224,16 @@ class VehicleServer:
         self.port = self._sock.getsockname()[1]
         self._threads: list[threading.Thread] = []
         self.heartbeat_stops = 0  # leases lapsed
+        self.dropped_clients: list[str] = []  # dropped for not reading, by address
 
     # --- lifecycle -------------------------------------------------------------
 
     def start(self) -> None:
-        for target, name in ((self._accept_loop, "accept"), (self._broadcast_loop, "broadcast")):
+        for target, name in (
+            (self._accept_loop, "accept"),
+            (self._broadcast_loop, "broadcast"),
+            (self._watch_loop, "watch"),
+        ):
             t = threading.Thread(target=target, name=name, daemon=True)
             t.start()
             self._threads.append(t)
@@ -179,53 +245,127 @@ class VehicleServer:
         with self._lock:
             clients = list(self._clients)
         for c in clients:
-            with contextlib.suppress(OSError):
-                c.sock.close()
+            c.close()
 
     # --- connections -------------------------------------------------------------
 
     def _accept_loop(self) -> None:
         self._sock.settimeout(0.2)
+        starved = False
         while not self._stop.is_set():
             try:
                 sock, addr = self._sock.accept()
             except TimeoutError:
                 continue
-            except OSError:
+            except OSError as exc:
+                if self._stop.is_set():
+                    return
+                # Out of file descriptors or buffers: wait for some to be freed (the
+                # deadlines close idle connections) and go on accepting.
+                if exc.errno in (errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM):
+                    if not starved:
+                        LOG.error("cannot accept connections: %s; retrying", exc.strerror)
+                    starved = True
+                    time.sleep(ACCEPT_RETRY_S)
+                    continue
+                LOG.error("the listening socket failed: %s", exc)
                 return
-            sock.settimeout(self.config.client_send_timeout_s)
-            client = _Client(sock, f"{addr[0]}:{addr[1]}", secrets.token_hex(16))
-            with self._lock:
+            if starved:
+                LOG.warning("accepting connections again")
+                starved = False
+            try:
+                self._admit(sock, f"{addr[0]}:{addr[1]}")
+            except OSError as exc:  # no descriptor for the writer, or no thread
+                LOG.error("cannot serve a connection from %s: %s", addr[0], exc)
+                with contextlib.suppress(OSError):
+                    sock.close()
+
+    def _admit(self, sock: socket.socket, address: str) -> None:
+        cfg = self.config
+        if cfg.send_buffer_bytes:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, cfg.send_buffer_bytes)
+        client = _Client(
+            sock,
+            address,
+            secrets.token_hex(16),
+            send_timeout_s=cfg.client_send_timeout_s,
+            outbox=queue.Queue(cfg.send_queue_messages),
+            out=sock.dup(),
+        )
+        with self._lock:
+            self._clients = [c for c in self._clients if c.alive]
+            full = len(self._clients) >= self.config.max_clients
+            pending = [c for c in self._clients if not c.authenticated]
+            if full and pending:
+                # The oldest connection that has not authenticated makes room: a flood of
+                # idle connections cannot keep an operator's e-stop out.
+                evicted = min(pending, key=lambda c: c.connected)
+                self._clients.remove(evicted)
+            else:
+                evicted = None
+            if not full or evicted is not None:
                 self._clients.append(client)
-            client.send(
-                {
-                    "type": "hello",
-                    "protocol": PROTOCOL_VERSION,
-                    "auth": "hmac-sha256" if self.config.secret else "none",
-                    "nonce": client.nonce,
-                    "simulated": self._place is not None,
-                    "vehicle": {"unit": self.config.unit, "session": self.session},
-                    "capabilities": Capabilities.of(self.runtime.controller.params).to_json(),
-                }
-            )
-            threading.Thread(
-                target=self._client_loop, args=(client,), name="client", daemon=True
-            ).start()
+        if evicted is not None:
+            evicted.send({"type": "error", "reason": "the server is full: closed to make room"})
+            evicted.close()
+        client.reading = not (full and evicted is None)
+        threading.Thread(target=client.write_loop, name="client-out", daemon=True).start()
+        if full and evicted is None:
+            n = self.config.max_clients
+            client.send({"type": "error", "reason": f"the server has {n} clients already"})
+            client.close()
+            return
+        client.send(
+            {
+                "type": "hello",
+                "protocol": PROTOCOL_VERSION,
+                "auth": "hmac-sha256" if self.config.secret else "none",
+                "nonce": client.nonce,
+                "simulated": self._place is not None,
+                "vehicle": {"unit": self.config.unit, "session": self.session},
+                "capabilities": Capabilities.of(self.runtime.controller.params).to_json(),
+            }
+        )
+        threading.Thread(
+            target=self._client_loop, args=(client,), name="client-in", daemon=True
+        ).start()
 
     def _client_loop(self, client: _Client) -> None:
         buffer = b""
-        client.sock.settimeout(0.5)
+        line_started = 0.0
+        budget = self.config.max_messages_per_s  # a token bucket of one second
+        last = time.monotonic()
+        client.sock.settimeout(0.25)
         try:
             while client.alive and not self._stop.is_set():
+                now = time.monotonic()
+                why = self._overdue(client, bool(buffer), line_started, now)
+                if why is not None:
+                    client.send({"type": "error", "reason": why})
+                    return
                 try:
                     chunk = client.sock.recv(4096)
                 except TimeoutError:
                     continue
                 if not chunk:
                     break
+                if not buffer:
+                    line_started = now
                 buffer += chunk
                 while b"\n" in buffer:
                     line, buffer = buffer.split(b"\n", 1)
+                    line_started = now
+                    rate = self.config.max_messages_per_s
+                    budget = min(rate, budget + (now - last) * rate) - 1.0
+                    last = now
+                    if budget < 0.0:
+                        client.send(
+                            {
+                                "type": "error",
+                                "reason": f"more than {rate:g} messages a second: closed",
+                            }
+                        )
+                        return
                     if len(line) > MAX_LINE_BYTES:
                         client.send({"type": "error", "reason": "message too long"})
                         return
@@ -242,13 +382,40 @@ class VehicleServer:
         except OSError:
             pass
         finally:
-            client.alive = False
+            client.close()
             with contextlib.suppress(OSError):
                 client.sock.close()
             with self._lock:
                 if client in self._clients:
                     self._clients.remove(client)
+                if client.dropped:
+                    self.dropped_clients.append(client.address)
             # A holder's lease is left to the watch: it lapses there, stopping a move.
+
+    def _overdue(
+        self, client: _Client, partial: bool, line_started: float, now: float
+    ) -> str | None:
+        """Why the connection is closed for being too slow, or None."""
+        cfg = self.config
+        if not client.authenticated and now - client.connected > cfg.auth_deadline_s:
+            return f"not authenticated within {cfg.auth_deadline_s:g} s: closed"
+        if partial and now - line_started > cfg.line_deadline_s:
+            return f"a message did not end within {cfg.line_deadline_s:g} s: closed"
+        return None
+
+    def _refuse(self, client: _Client, reason: str) -> None:
+        """A malformed message: refused; an unauthenticated client, or one that keeps
+        sending them, is closed."""
+        client.bad_messages += 1
+        if not client.authenticated:
+            client.send({"type": "error", "reason": f"{reason}: closed (authenticate first)"})
+            client.close()
+        elif client.bad_messages > self.config.max_bad_messages:
+            n = self.config.max_bad_messages
+            client.send({"type": "error", "reason": f"{reason}: closed after {n} bad messages"})
+            client.close()
+        else:
+            client.send({"type": "error", "reason": reason})
 
     def _handle_line(self, client: _Client, line: bytes) -> bool:
         """Handle one message; False when the connection is to be closed."""
@@ -258,13 +425,14 @@ class VehicleServer:
     def _dispatch(self, client: _Client, line: bytes) -> None:
         try:
             message = json.loads(line.decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError):
-            client.send({"type": "error", "reason": "not a JSON object: ignored"})
-            if not client.authenticated:
-                client.alive = False
+        except (UnicodeDecodeError, ValueError):
+            self._refuse(client, "not a JSON object: ignored")
+            return
+        except RecursionError:
+            self._refuse(client, "nested too deep: ignored")
             return
         if not isinstance(message, dict) or not isinstance(message.get("type"), str):
-            client.send({"type": "error", "reason": "a message is an object with a 'type'"})
+            self._refuse(client, "a message is an object with a 'type'")
             return
         kind = message["type"]
         if not client.authenticated:
@@ -299,20 +467,25 @@ class VehicleServer:
             else:
                 self._command(client, message, kind)
             return
-        client.send({"type": "error", "reason": f"unknown message type {kind!r}"})
+        self._refuse(client, f"unknown message type {kind[:40]!r}")
 
     def _authenticate(self, client: _Client, message: dict[str, Any]) -> None:
         if message.get("type") != "auth":
             client.send({"type": "error", "reason": "authenticate first"})
-            client.alive = False
+            client.close()
             return
         secret = self.config.secret
         if secret:
             expected = hmac.new(secret, client.nonce.encode(), hashlib.sha256).hexdigest()
             mac = message.get("mac")
-            if not isinstance(mac, str) or not hmac.compare_digest(mac, expected):
+            # compare_digest takes ASCII strings only.
+            if (
+                not isinstance(mac, str)
+                or not mac.isascii()
+                or not hmac.compare_digest(mac, expected)
+            ):
                 client.send({"type": "error", "reason": "authentication failed"})
-                client.alive = False
+                client.close()
                 return
         client.authenticated = True
         client.last_heartbeat = time.monotonic()
@@ -398,13 +571,10 @@ class VehicleServer:
             reason = "not a simulated vehicle"
         elif status is None or status.state is not State.IDLE:
             reason = "the vehicle must be idle to be placed"
-        elif not all(
-            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-            for v in values
-        ):
+        elif any((numbers := [finite_number(v) for v in values])[k] is None for k in range(3)):
             reason = "x_m, y_m and heading_rad must be finite numbers"
         else:
-            x, y, h = (float(v) for v in values)  # type: ignore[arg-type]
+            x, y, h = (float(v or 0.0) for v in numbers)
             self._place(x, y, h)
             client.send({"type": "accepted", "id": cid})
             return
@@ -467,7 +637,6 @@ class VehicleServer:
                         }
                     )
             now = time.monotonic()
-            self._watch_heartbeat(now)
             if now >= next_telemetry:
                 self._send_telemetry()
                 next_telemetry = now + TELEMETRY_PERIOD_S
@@ -475,6 +644,11 @@ class VehicleServer:
                 self._broadcast(self._status_message())
                 next_status = now + self.config.status_period_s
             time.sleep(0.01)
+
+    def _watch_loop(self) -> None:
+        """The heartbeat watch, in a thread of its own that touches no socket."""
+        while not self._stop.wait(WATCH_PERIOD_S):
+            self._watch_heartbeat(time.monotonic())
 
     def _watch_heartbeat(self, now: float) -> None:
         """The holder's heartbeat: when it stops (or its connection goes), the lease

@@ -21,7 +21,7 @@ def predict(
     runs: Annotated[
         int, typer.Option("--runs", min=10, max=100_000, help="Simulated missions.")
     ] = 1000,
-    seed: Annotated[int, typer.Option(help="Seed of the simulated units.")] = 1,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the simulated units.")] = 1,
     calibration: Annotated[
         Path | None,
         typer.Option(

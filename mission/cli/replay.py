@@ -31,7 +31,9 @@ def replay(
     web: Annotated[
         bool, typer.Option("--web", help="Serve the web viewer on loopback and print its address.")
     ] = False,
-    port: Annotated[int, typer.Option(help="Port of the web viewer (--web).")] = 9090,
+    port: Annotated[
+        int, typer.Option(min=1, max=65535, help="Port of the web viewer (--web).")
+    ] = 9090,
     screenshot_to: Annotated[
         Path | None,
         typer.Option("--screenshot", help="Render a PNG without a display.", show_default=False),

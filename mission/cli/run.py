@@ -6,6 +6,7 @@ import json
 import math
 import os
 import signal
+import threading
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -24,7 +25,13 @@ from mission.cli.common import (
     say,
     valid_plan,
 )
-from mission.executor import MissionReport, StationResult, StopCause, missing_capability
+from mission.executor import (
+    MissionReport,
+    StationResult,
+    StopCause,
+    missing_capability,
+    restore_results,
+)
 from mission.links import Capabilities, LinkStatus, VehicleLink
 from mission.missions import MissionRun, carry_out
 from mission.plan import compile_plan
@@ -67,7 +74,7 @@ def run(
             show_default="sim",
         ),
     ] = None,
-    seed: Annotated[int, typer.Option(help="Seed of the simulated vehicle and robot.")] = 1,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the simulated vehicle and robot.")] = 1,
     controller: Annotated[
         str | None,
         typer.Option(
@@ -155,6 +162,13 @@ def run(
     unit = read_calibrated_unit(calibration)
     p, checked = valid_plan(plan, "is not a valid plan: nothing was sent to the vehicle")
     steps = compile_plan(p, checked.items)
+    unknown = sorted(set(fail_station or ()) - {st.id for st in p.stations})
+    if unknown:
+        ids = ", ".join(st.id for st in p.stations)
+        raise fail(
+            f"--fail-station {', '.join(unknown)}: the plan has no such station; "
+            f"its stations: {ids}"
+        )
     if vehicle == "sim" and resume is None:
         # In process the controller is known now: refuse before any file is written.
         missing = missing_capability(p.name, steps, Capabilities.of(controller_params(controller)))
@@ -267,7 +281,13 @@ def _open_run_dir(
 ) -> tuple[RunDir, RunMeta, Checkpoint | None]:
     try:
         if resume is not None:
-            return resume_run(resume, meta.plan_hash, steps, seed=meta.seed)
+            return resume_run(
+                resume,
+                meta.plan_hash,
+                steps,
+                seed=meta.seed,
+                check=lambda checkpoint: restore_results(checkpoint, plan),
+            )
         return start_run(out_dir, plan.name, meta), meta, None
     except RunDirError as exc:
         raise fail(str(exc)) from None
@@ -298,14 +318,22 @@ def _carry_out(mission: MissionRun, progress: _Progress | None) -> MissionReport
     """The mission with Ctrl-C as a controlled stop (twice: abort at once)."""
     stop_requested = [False]
 
-    def on_sigint(_signum: int, _frame: object) -> None:
+    closing = threading.Event()
+
+    def on_sigint(signum: int, _frame: object) -> None:
+        if stop_requested[0] and closing.is_set():
+            say("finishing the run's files first (the odometry, the report, the recording)")
+            return
         if stop_requested[0]:
-            # Abort now; a third Ctrl-C must not cut the files' closing short.
+            # Abort now; a third signal must not cut the files' closing short.
             signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
             raise KeyboardInterrupt
         stop_requested[0] = True
+        # SIGTERM (a service manager, `kill`) is an operator's stop like Ctrl-C.
+        why = "terminated" if signum == signal.SIGTERM else "stopping"
         say(
-            "stopping: the vehicle ramps down and the run is checkpointed "
+            f"{why}: the vehicle ramps down and the run is checkpointed "
             "(Ctrl-C again to abort at once)"
         )
 
@@ -313,12 +341,14 @@ def _carry_out(mission: MissionRun, progress: _Progress | None) -> MissionReport
         say(f"live recording served on loopback: connect a viewer with `rerun --connect {address}`")
 
     previous = signal.signal(signal.SIGINT, on_sigint)
+    previous_term = signal.signal(signal.SIGTERM, on_sigint)
     try:
         return carry_out(
             mission,
             should_stop=lambda: stop_requested[0],
             progress=progress.update if progress is not None else None,
             on_serving=on_serving,
+            closing=closing,
         )
     except KeyboardInterrupt:
         if progress is not None:
@@ -327,6 +357,7 @@ def _carry_out(mission: MissionRun, progress: _Progress | None) -> MissionReport
         raise typer.Exit(ExitCode.INTERRUPTED) from None
     finally:
         signal.signal(signal.SIGINT, previous)
+        signal.signal(signal.SIGTERM, previous_term)
         if progress is not None:
             progress.close()
 

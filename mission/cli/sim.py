@@ -44,7 +44,7 @@ def demo(
     plant: Annotated[
         str, typer.Option(help="Simulated vehicle: 'paper' (realistic) or 'ideal' (no errors).")
     ] = "paper",
-    seed: Annotated[int, typer.Option(help="Seed of the simulated vehicle.")] = 1,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the simulated vehicle.")] = 1,
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Drive the paper's Fig. 3 move (1.5 m straight, 90° left) and a station, closed loop."""
@@ -107,7 +107,7 @@ def demo(
 @app.command("paper")
 def paper(
     runs: Annotated[int, typer.Option(help="Runs of each experiment (one unit each).")] = 20,
-    seed: Annotated[int, typer.Option(help="Seed of the per-unit variation and noise.")] = 1,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the per-unit variation and noise.")] = 1,
     as_json: Annotated[bool, typer.Option("--json", help="Print the table as JSON.")] = False,
     controller: Annotated[
         str,
@@ -200,7 +200,9 @@ def _paper_table(table: list[ExperimentSummary], seed: int, controller: str) -> 
 
 @app.command("umbmark")
 def umbmark_command(
-    seed: Annotated[int, typer.Option(help="Seed of the laps' noise (and of the unit).")] = 1,
+    seed: Annotated[
+        int, typer.Option(min=0, help="Seed of the laps' noise (and of the unit).")
+    ] = 1,
     unit: Annotated[
         int | None,
         typer.Option(help="Seed of the unit, when it differs from --seed.", show_default=False),

@@ -21,7 +21,7 @@ from vehicle import Controller
 from vehicle.commands import Command, LegsDown, LegsUp, Line, SetPose, Turn
 from vehicle.pose import Pose
 from vehicle.runtime import MonotonicClock, Runtime
-from vehicle.server import ServerConfig, VehicleServer
+from vehicle.server import ServerConfig, VehicleServer, is_loopback
 from vehicle.sim.experiments import child_seed
 from vehicle.sim.model import PhysicalVehicle
 from vehicle.sim.profile import paper_profile
@@ -56,11 +56,11 @@ def serve(
         typer.Option("--sim", help="Drive the simulated vehicle (no hardware driver exists yet)."),
     ] = False,
     bind: Annotated[str, typer.Option(help="Address to listen on.")] = "127.0.0.1",
-    port: Annotated[int, typer.Option(help="TCP port.")] = 7400,
+    port: Annotated[int, typer.Option(min=0, max=65535, help="TCP port (0: any free one).")] = 7400,
     speedup: Annotated[
         float, typer.Option(help="Run this many times faster than real time.")
     ] = 1.0,
-    seed: Annotated[int, typer.Option(help="Seed of the simulated vehicle.")] = 1,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the simulated vehicle.")] = 1,
     controller_name: Annotated[
         str,
         typer.Option(
@@ -119,6 +119,13 @@ def serve(
         server = VehicleServer(runtime, config, truth=lambda: vehicle.truth, place=place)
     except (ValueError, OSError) as exc:
         raise fail(f"cannot serve on {bind}:{port}: {exc}") from None
+    if not is_loopback(bind):
+        _err.print(
+            f"warning: serving beyond loopback ({bind}): every client must authenticate with "
+            "the shared secret, but the link is not encrypted (anyone on the network can read "
+            "it); run it through a VPN or an SSH tunnel",
+            markup=False,
+        )
     runtime.start()
     server.start()
     done = threading.Event()

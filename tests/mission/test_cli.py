@@ -1,7 +1,9 @@
 """The command line through typer's CliRunner."""
 
 import json
+from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from mission.cli import app
@@ -107,3 +109,31 @@ def test_sim_paper_both_controllers_side_by_side():
     assert len(out["controllers"]["improved"]) == 6
     bad = _Runner().invoke(app, ["sim", "paper", "--controller", "better"])
     assert bad.exit_code == 2 and "--controller must be" in bad.output
+
+
+SMALL_PLAN = "tests/plans/small-room.yaml"
+
+
+@pytest.mark.parametrize(
+    "args, says",
+    [
+        (["run", SMALL_PLAN, "--seed", "-1"], "--seed"),
+        (["predict", SMALL_PLAN, "--seed", "-2"], "--seed"),
+        (["sim", "paper", "--seed", "-1"], "--seed"),
+        (["sim", "demo", "--seed", "-1"], "--seed"),
+        (["vehicle", "serve", "--sim", "--port", "99999"], "--port"),
+        (["run", SMALL_PLAN, "--vehicle", "tcp://h:99999"], "port from 1 to 65535"),
+        (["run", SMALL_PLAN, "--out", "/proc/trackpilot-run"], "cannot create the run directory"),
+        (["run", SMALL_PLAN, "--fail-station", "NOPE"], "the plan has no such station"),
+        (
+            ["run", SMALL_PLAN, "--vehicle", "tcp://127.0.0.1:1", "--secret-file", "/nonexistent"],
+            "cannot read the secret file",
+        ),
+    ],
+)
+def test_bad_values_get_one_clear_error_and_exit_2(args, says, monkeypatch):
+    monkeypatch.chdir(Path(__file__).parents[2])
+    result = runner.invoke(app, [*args])
+    assert result.exit_code == 2, result.output
+    assert says in result.output and "Traceback" not in result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit)

@@ -1,0 +1,238 @@
+"""The vehicle server under hostile or broken clients: every message a reply or a close,
+bounded connections, slow readers dropped, the accept loop surviving exhaustion."""
+
+import errno
+import logging
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from mission.tcp_link import TcpLink
+from tests.mission.test_tcp_link import SECRET, Raw
+from vehicle import Controller, Line
+from vehicle.pose import Pose
+from vehicle.runtime import MonotonicClock, Runtime
+from vehicle.server import ServerConfig, VehicleServer
+from vehicle.sim.model import PhysicalVehicle
+from vehicle.sim.profile import paper_profile
+
+HUGE = "9" * 400  # an integer far beyond a float's range
+
+
+@pytest.fixture
+def serve():
+    """A server with the given ServerConfig settings; closed after the test."""
+    made = []
+
+    def start(**settings):
+        vehicle = PhysicalVehicle(
+            paper_profile(), np.random.default_rng(2), slack_engagement=(1, 1)
+        )
+        runtime = Runtime(
+            Controller(),
+            vehicle,
+            clock=MonotonicClock(20.0),
+            advance=vehicle.advance,
+            periods=vehicle.periods(),
+        )
+        server = VehicleServer(
+            runtime,
+            ServerConfig(port=0, heartbeat_timeout_s=0.5, **settings),
+            truth=lambda: vehicle.truth,
+            place=lambda x, y, h: vehicle.place(Pose(x, y, h), legs_down=False),
+        )
+        made.append((server, runtime))
+        return server, runtime, vehicle
+
+    yield start
+    for server, runtime in made:
+        server.close()
+        runtime.stop()
+
+
+def running(start, **settings):
+    server, runtime, vehicle = start(**settings)
+    runtime.start()
+    server.start()
+    deadline = time.monotonic() + 5
+    while runtime.status is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return server, runtime, vehicle
+
+
+def closed(client: Raw) -> bool:
+    """True when the server has closed the connection (whatever it sent first)."""
+    client.sock.settimeout(20)
+    while True:
+        try:
+            msg = client.read()
+        except TimeoutError:
+            return False  # still open
+        except (OSError, ValueError):
+            return True
+        if msg is None:
+            return True
+
+
+@pytest.mark.parametrize(
+    "line",
+    [b"[]\n", b"null\n", b"42\n", b'{"type": 5}\n', b"[" * 2000 + b"]" * 2000 + b"\n", b"\xff\n"],
+    ids=["list", "null", "number", "type-not-a-string", "deep", "not-utf8"],
+)
+def test_an_unauthenticated_client_is_closed_on_its_first_bad_message(serve, line):
+    server, _, _ = running(serve)
+    c = Raw(server.port)
+    c.send(line)
+    reply = c.read()
+    assert reply["type"] == "error" and "closed" in reply["reason"]
+    assert closed(c)
+
+
+def test_a_non_ascii_mac_is_a_failed_login_not_a_dead_thread(serve):
+    server, _, _ = running(serve, secret=SECRET)
+    c = Raw(server.port)
+    c.send({"type": "auth", "mac": "é" * 64})
+    assert c.read()["reason"] == "authentication failed"
+    assert closed(c)
+    assert Raw(server.port).auth(SECRET)["type"] == "auth_ok"  # the server goes on
+
+
+def test_malformed_messages_of_an_authenticated_client_are_refused_with_reasons(serve):
+    server, runtime, vehicle = running(serve)
+    c = Raw(server.port)
+    assert c.auth()["type"] == "auth_ok"
+    assert c.acquire()["type"] == "accepted"
+    c.send(b"[" * 2000 + b"]" * 2000 + b"\n")
+    assert "nested too deep" in c.read_until("error")["reason"]
+    for n, command in enumerate(
+        (
+            f'{{"kind": "line", "distance_m": {HUGE}}}',
+            f'{{"kind": "set_pose", "x_m": {HUGE}, "y_m": 0, "heading_rad": 0}}',
+            f'{{"kind": "turn", "angle_rad": 1, "radius_m": -{HUGE}}}',
+        )
+    ):
+        c.send(b'{"type": "command", "id": %d, "command": %s}\n' % (n, command.encode()))
+        refused = c.read_until("refused")
+        assert refused["id"] == n and "finite number" in refused["reason"]
+    c.send(
+        b'{"type": "sim_place", "id": 9, "x_m": %s, "y_m": 0, "heading_rad": 0}\n' % HUGE.encode()
+    )
+    assert "finite numbers" in c.read_until("refused")["reason"]
+    # Still served: a status request is answered, and nothing moved.
+    c.send({"type": "status"})
+    assert c.read_until("status")["state"] == "idle"
+    assert vehicle.truth.x_m == 0.0 and runtime.status.state.value == "idle"
+
+
+def test_a_client_that_keeps_sending_garbage_is_closed(serve):
+    server, _, _ = running(serve, max_bad_messages=3)
+    c = Raw(server.port)
+    assert c.auth()["type"] == "auth_ok"
+    c.send(b"[]\n" * 4)
+    reasons = [c.read_until("error")["reason"] for _ in range(4)]
+    assert "closed after 3 bad messages" in reasons[-1]
+    assert closed(c)
+
+
+def test_a_flood_of_messages_is_closed_and_the_vehicle_keeps_its_line(serve):
+    server, runtime, vehicle = running(serve)
+    link = TcpLink.connect("127.0.0.1", server.port, holder="mission")
+    try:
+        flooder = Raw(server.port)
+        assert flooder.auth()["type"] == "auth_ok"
+        flooder.send(b'{"type": "status"}\n' * 400)
+        assert "more than 50 messages a second" in flooder.read_until("error")["reason"]
+        assert closed(flooder)
+        outcome = link.execute(Line(0.5))
+        assert outcome.kind == "done", outcome
+        assert vehicle.truth.x_m == pytest.approx(0.5, abs=0.02)
+    finally:
+        link.close()
+    assert runtime.status.state.value == "idle"
+
+
+def test_idle_connections_make_room_and_the_estop_gets_through(serve):
+    server, runtime, _ = running(serve, max_clients=4)
+    idle = [Raw(server.port) for _ in range(4)]  # connect, never authenticate
+    operator = Raw(server.port)
+    assert operator.auth()["type"] == "auth_ok"
+    operator.send({"type": "estop", "id": 1})
+    assert operator.read_until("accepted")["status"]["state"] == "estopped"
+    assert "server is full" in idle[0].read()["reason"] and closed(idle[0])
+    # Full of authenticated clients, a new connection is told so and closed.
+    for c in idle[1:]:
+        assert c.auth()["type"] == "auth_ok"
+    late = Raw(server.port)
+    assert "has 4 clients already" in late.hello["reason"] and closed(late)
+    assert runtime.status.state.value == "estopped"
+
+
+def test_a_client_that_does_not_authenticate_in_time_is_closed(serve):
+    server, _, _ = running(serve, auth_deadline_s=0.3, line_deadline_s=0.3)
+    silent = Raw(server.port)
+    reply = silent.read()
+    assert "not authenticated within 0.3 s" in reply["reason"] and closed(silent)
+    slow = Raw(server.port)
+    assert slow.auth()["type"] == "auth_ok"
+    slow.send(b'{"type": "sta')  # and never the rest
+    reply = slow.read_until("error")
+    assert "did not end within 0.3 s" in reply["reason"] and closed(slow)
+
+
+def test_clients_that_do_not_read_are_dropped_and_the_others_still_served(serve):
+    server, _runtime, _ = running(serve, send_queue_messages=8, send_buffer_bytes=4096)
+    sleepers = []
+    for _ in range(4):
+        s = socket.socket()
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        s.connect(("127.0.0.1", server.port))
+        s.sendall(b'{"type": "auth"}\n{"type": "subscribe", "telemetry": true}\n')
+        sleepers.append(s)  # and never read
+    observer = Raw(server.port)
+    assert observer.auth()["type"] == "auth_ok"
+    observer.sock.settimeout(30)
+    # The observer keeps getting the status while the sleepers' queues fill up...
+    statuses = 0
+    while len(server.dropped_clients) < len(sleepers):
+        msg = observer.read()
+        assert msg is not None
+        statuses += msg["type"] == "status"
+    # ...and after they are dropped.
+    assert observer.read_until("status")["type"] == "status"
+    assert statuses > 0
+    # E-stop from the observer gets through.
+    observer.send({"type": "estop", "id": 3})
+    assert observer.read_until("accepted")["status"]["state"] == "estopped"
+    for s in sleepers:
+        s.close()
+
+
+class Exhausted:
+    """A listening socket whose first accepts fail as with too many open files."""
+
+    def __init__(self, sock, failures):
+        self.sock, self.failures = sock, failures
+
+    def accept(self):
+        if self.failures:
+            self.failures -= 1
+            raise OSError(errno.EMFILE, "Too many open files")
+        return self.sock.accept()
+
+    def __getattr__(self, name):
+        return getattr(self.sock, name)
+
+
+def test_the_accept_loop_survives_running_out_of_descriptors(serve, caplog):
+    server, runtime, _ = serve()
+    server._sock = Exhausted(server._sock, failures=3)
+    runtime.start()
+    server.start()
+    with caplog.at_level(logging.WARNING, logger="trackpilot.server"):
+        c = Raw(server.port)
+        assert c.auth()["type"] == "auth_ok"
+    text = caplog.text
+    assert "cannot accept connections: Too many open files" in text
+    assert "accepting connections again" in text
