@@ -61,6 +61,14 @@ class _Invalid(Exception):
     """A value was wrong; the finding is already recorded."""
 
 
+class _Found(dict[str, tuple[Mark, Node]]):
+    """A mapping's keys: a required one that is missing has been reported already, so
+    reading it ends that part of the plan (never a KeyError)."""
+
+    def __missing__(self, key: str) -> tuple[Mark, Node]:
+        raise _Invalid()
+
+
 class _Tries:
     """Reads that may each fail: a failed one has recorded its finding already, gives a
     default so that the rest is still read (every error in one pass), and fails the
@@ -111,7 +119,7 @@ class _Reader:
                 node.mark, f"{what} must be a mapping of keys to values, not {_kind(node)}"
             )
         known = required + optional
-        found: dict[str, tuple[Mark, Node]] = {}
+        found: dict[str, tuple[Mark, Node]] = _Found()
         suggested: set[str] = set()
         for key, key_mark, value in node.items:
             if key not in known:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import re
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -27,6 +28,8 @@ from mission.plan.findings import Finding, Mark, PlanFileError
 __all__ = ["MAX_PLAN_BYTES", "Node", "NodeMap", "NodeScalar", "NodeSeq", "parse_yaml", "read_text"]
 
 MAX_PLAN_BYTES = 1_000_000  # a plan of thousands of route items is well under 1 MB
+MAX_DEPTH = 32  # a plan nests five levels (route, item, point list, point, value)
+MAX_NUMBER_DIGITS = 100  # no plan value has more digits
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,7 +75,14 @@ def _compose(text: str) -> yaml.Node | None:
     refuses them as it meets them.
     """
     if getattr(yaml, "__with_libyaml__", False):
+        depth = 0
         for event in yaml.parse(text, Loader=yaml.CSafeLoader):
+            if isinstance(event, yaml.CollectionStartEvent):
+                depth += 1
+                if depth > MAX_DEPTH:
+                    raise _TooDeep(event.start_mark)
+            elif isinstance(event, yaml.CollectionEndEvent):
+                depth -= 1
             if isinstance(event, yaml.AliasEvent):
                 raise _AliasRefused(event.start_mark, f"YAML alias '*{event.anchor}'")
             anchor = getattr(event, "anchor", None)
@@ -86,10 +96,28 @@ def _compose(text: str) -> yaml.Node | None:
         loader.dispose()
 
 
+class _TooDeep(Exception):
+    def __init__(self, mark: _Position | None) -> None:
+        super().__init__("nested too deep")
+        self.mark = mark
+
+
 class _Loader(yaml.SafeLoader):
-    """A composer that refuses aliases and anchors as soon as the parser sees them."""
+    """A composer that refuses aliases and anchors as soon as the parser sees them,
+    and nesting deeper than any plan has."""
+
+    depth = 0
 
     def compose_node(self, parent, index):  # type: ignore[no-untyped-def]
+        if self.check_event(yaml.CollectionStartEvent) and self.depth >= MAX_DEPTH:
+            raise _TooDeep(self.peek_event().start_mark)  # type: ignore[no-untyped-call]
+        self.depth += 1
+        try:
+            return self._compose_node(parent, index)  # type: ignore[no-untyped-call]
+        finally:
+            self.depth -= 1
+
+    def _compose_node(self, parent, index):  # type: ignore[no-untyped-def]
         if self.check_event(yaml.AliasEvent):
             event = self.peek_event()  # type: ignore[no-untyped-call]
             raise _AliasRefused(event.start_mark, f"YAML alias '*{event.anchor}'")
@@ -107,12 +135,18 @@ _FLOAT = re.compile(r"^[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?
 _SPECIAL = re.compile(r"^(?:[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$")
 
 
+class _TooLong(ValueError):
+    """A number with more digits than any plan value."""
+
+
 def _resolve_plain(text: str) -> object:
     """YAML 1.2 core schema for plain (unquoted) scalars."""
     if _NULL.match(text):
         return None
     if _BOOL.match(text):
         return text.lower() == "true"
+    if (_INT.match(text) or _FLOAT.match(text)) and len(text) > MAX_NUMBER_DIGITS:
+        raise _TooLong(text)
     if _INT.match(text):
         return int(text)
     if _FLOAT.match(text):
@@ -146,7 +180,18 @@ def _convert(node: yaml.Node, path: str, findings: list[Finding]) -> Node:
         )
     if isinstance(node, yaml.ScalarNode):
         quoted = node.style in ("'", '"', "|", ">")
-        value: object = node.value if quoted else _resolve_plain(node.value)
+        try:
+            value: object = node.value if quoted else _resolve_plain(node.value)
+        except _TooLong:
+            findings.append(
+                Finding.at(
+                    mark,
+                    "error",
+                    f"a number of {len(node.value)} characters: no plan value has more than "
+                    f"{MAX_NUMBER_DIGITS}",
+                )
+            )
+            value = None
         return NodeScalar(value, mark, quoted)
     if isinstance(node, yaml.SequenceNode):
         return NodeSeq(
@@ -166,9 +211,12 @@ def _convert(node: yaml.Node, path: str, findings: list[Finding]) -> Node:
                 )
             )
             continue
-        key = _key_text(
-            _resolve_plain(key_node.value) if key_node.style is None else key_node.value
-        )
+        try:
+            key = _key_text(
+                _resolve_plain(key_node.value) if key_node.style is None else key_node.value
+            )
+        except _TooLong:
+            key = key_node.value[:20] + "..."
         child_path = f"{path}.{key}" if path else key
         key_mark = _mark(key_node, child_path)
         if key in seen:
@@ -186,6 +234,18 @@ def _convert(node: yaml.Node, path: str, findings: list[Finding]) -> Node:
     return NodeMap(tuple(items), mark)
 
 
+def _kind_of(mode: int) -> str:
+    if stat.S_ISFIFO(mode):
+        return "a named pipe (FIFO)"
+    if stat.S_ISCHR(mode):
+        return "a character device"
+    if stat.S_ISBLK(mode):
+        return "a block device"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    return "not a regular file"
+
+
 def read_text(path: Path) -> str:
     """The plan file's text, or :class:`PlanFileError` with a one-line reason."""
     if not path.exists():
@@ -193,7 +253,11 @@ def read_text(path: Path) -> str:
     if path.is_dir():
         raise PlanFileError(f"{path}: is a directory, not a plan file")
     try:
-        size = path.stat().st_size
+        info = path.stat()
+        if not stat.S_ISREG(info.st_mode):
+            # Reading a pipe waits for a writer; a device may never end.
+            raise PlanFileError(f"{path}: is {_kind_of(info.st_mode)}, not a plan file")
+        size = info.st_size
         if size > MAX_PLAN_BYTES:
             raise PlanFileError(
                 f"{path}: {size} bytes is more than a plan may be ({MAX_PLAN_BYTES} bytes)"
@@ -227,6 +291,17 @@ def parse_yaml(text: str) -> tuple[Node | None, list[Finding]]:
         return None, [Finding("error", line, 1, "", "NUL character: this is not a text file")]
     try:
         root = _compose(text)
+    except _TooDeep as exc:
+        line, column = (exc.mark.line + 1, exc.mark.column + 1) if exc.mark else (1, 1)
+        return None, [
+            Finding(
+                "error",
+                line,
+                column,
+                "",
+                f"lists and mappings nested more than {MAX_DEPTH} deep: a plan needs a few levels",
+            )
+        ]
     except _AliasRefused as exc:
         line, column = (exc.mark.line + 1, exc.mark.column + 1) if exc.mark else (1, 1)
         return None, [

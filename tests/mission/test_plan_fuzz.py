@@ -13,7 +13,10 @@ from mission.cli import app
 from mission.plan import PlanFileError, check_plan, load_plan, parse_plan
 from mission.plan.source import MAX_PLAN_BYTES
 
-PLANS = sorted((Path(__file__).parents[2] / "plans").glob("*.yaml"))
+ROOT = Path(__file__).parents[2]
+PLANS = sorted((ROOT / "plans").glob("*.yaml")) + sorted(
+    (ROOT / "plans" / "checked").glob("*.yaml")
+)
 TEXTS = [p.read_text(encoding="utf-8") for p in PLANS]
 
 
@@ -75,6 +78,9 @@ TOKENS = [
     "é",
     "\u2028",
     "{x: 1}",
+    "1" * 5000,
+    "[" * 40 + "]" * 40,
+    "- " * 50,
 ]
 
 
@@ -147,6 +153,32 @@ def billion_laughs(levels: int = 9) -> str:
     return "\n".join(lines) + "\n"
 
 
+@settings(max_examples=150)
+@given(st.sampled_from(TEXTS), st.data())
+def test_key_deletions(text, data):
+    # Drop one `key: value` from a flow mapping (a landmark without its id, a station
+    # without its at): every required key that goes missing is a finding, not a crash.
+    import re
+
+    value = r"(?:\[\[.*?\]\]|\[[^\]]*\]|[^,{}\[\]]+)"
+    pairs = [(m, "{") for m in re.finditer(r"\{[a-z_]+: " + value + ", ", text)]
+    pairs += [(m, "") for m in re.finditer(r", [a-z_]+: " + value + r"(?=[,}])", text)]
+    m, keep = data.draw(st.sampled_from(pairs))
+    outcome_is_clean(text[: m.start()] + keep + text[m.end() :])
+
+
+def test_the_python_composer_refuses_depth_and_aliases_as_libyaml_does(monkeypatch):
+    import yaml
+
+    deep = "plan: 1\nroute: " + "[" * 100 + "]" * 100 + "\n"
+    alias = "a: &x 1\nb: *x\n"
+    with_c = [parse_plan(t).findings[0].message for t in (deep, alias)]
+    monkeypatch.setattr(yaml, "__with_libyaml__", False)
+    without = [parse_plan(t).findings[0].message for t in (deep, alias)]
+    assert "nested more than 32 deep" in with_c[0] and without[0] == with_c[0]
+    assert "anchor" in with_c[1] and "anchor" in without[1]
+
+
 def test_alias_bomb_is_refused_small_and_fast():
     text = billion_laughs()
     tracemalloc.start()
@@ -181,6 +213,20 @@ def test_unreadable_files_get_one_line(tmp_path, content, message):
     assert result.exit_code == 2
     assert message in result.output
     assert len(result.output.strip().splitlines()) == 1
+
+
+def test_pipes_and_devices_are_refused_by_kind(tmp_path):
+    import os
+
+    fifo = tmp_path / "plan.fifo"
+    os.mkfifo(fifo)  # no writer: reading it would wait forever
+    for target, message in (
+        (fifo, "is a named pipe (FIFO)"),
+        (Path("/dev/zero"), "is a character device"),
+    ):
+        result = runner.invoke(app, ["validate", str(target)])
+        assert result.exit_code == 2 and message in result.output, result.output
+        assert len(result.output.strip().splitlines()) == 1
 
 
 def test_missing_and_directory(tmp_path):
