@@ -17,7 +17,9 @@ check the robot measures the landmarks and the vehicle fuses the measurements.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
@@ -36,7 +38,7 @@ from mission.plan.compile import (
 )
 from mission.plan.model import Plan
 from mission.robot import RobotLink, SightingFailed, WorkOrder
-from mission.runfiles import Checkpoint, RunDir
+from mission.runfiles import Checkpoint, RunDir, is_disk_full
 from vehicle import LegsUp, Line, Turn
 from vehicle.commands import Command, Fix
 from vehicle.legs import LegPosition
@@ -53,6 +55,7 @@ __all__ = [
     "verdict",
 ]
 
+DISK_RESERVE_BYTES = 8_000_000  # stop at a step boundary with less free: room to checkpoint
 MIN_MOVE_M = 0.0005  # a remaining line shorter than this is not worth a command
 MIN_TURN_RAD = math.radians(0.2)
 # A station's work: not yet started, done, failed (the robot), or cut off by the operator.
@@ -96,6 +99,7 @@ class StopCause(Enum):
     LINK = "link"  # the vehicle stopped answering
     OPERATOR = "operator"  # Ctrl-C: a controlled stop
     REFUSED = "refused"  # the vehicle refused a command of the plan
+    DISK_FULL = "disk_full"  # the run's files could not be written: free space, then resume
 
 
 @dataclass
@@ -279,6 +283,8 @@ class MissionReport:
     reason: str = ""
     next_step: int = 0
     tolerance_m: float = 0.0
+    # Run files that could not be written (a full disk), each with the reason.
+    unwritten: list[str] = field(default_factory=list)
 
     @property
     def unsettled(self) -> list[StationResult]:
@@ -296,6 +302,7 @@ class MissionReport:
             "duration_s": round(self.duration_s, 1),
             "run_dir": self.run_dir,
             "reason": self.reason,
+            "unwritten": self.unwritten,
         }
 
 
@@ -320,6 +327,9 @@ class Executor:
     on_station: Callable[[float, StationResult], None] | None = None
     # Send each line with the planned line as its reference (re-planning after fixes).
     hold_line: bool = False
+    # Free bytes on the run directory's disk (injected in tests; default: the disk's).
+    free_bytes: Callable[[], int] | None = None
+    _at: int = field(default=0, init=False, repr=False)  # the step under way
 
     def _log(self, event: str, **data: Any) -> None:
         record = {"t": round(self.link.status().time_s, 3), "event": event, **data}
@@ -365,23 +375,53 @@ class Executor:
             # Nothing moved, and the checkpoint stays as it was for a later resume.
             self._log("mission_refused", step=start_index, reason=refused)
             return self._report(results, started_s, False, StopCause.REFUSED, refused, start_index)
-        self._log(
-            "mission_start" if checkpoint is None else "mission_resume",
-            plan=self.plan.name,
-            step=start_index,
-        )
-        if checkpoint is not None:
-            outcome = self._reread_legs(start_index)
-            if outcome is not None:
-                return self._stopped(outcome, start_index, results, started_s)
+        self._at = start_index
+        try:
+            self._log(
+                "mission_start" if checkpoint is None else "mission_resume",
+                plan=self.plan.name,
+                step=start_index,
+            )
+            if checkpoint is not None:
+                outcome = self._reread_legs(start_index)
+                if outcome is not None:
+                    return self._stopped(outcome, start_index, results, started_s)
+            return self._steps_from(start_index, results, started_s, checkpoint)
+        except OSError as exc:
+            if not is_disk_full(exc):
+                raise
+            what = exc.filename or "a run file"
+            return self._disk_full(
+                self._at, results, started_s, f"writing {what} failed ({exc.strerror})"
+            )
+
+    def _steps_from(
+        self,
+        start_index: int,
+        results: dict[str, StationResult],
+        started_s: float,
+        checkpoint: Checkpoint | None,
+    ) -> MissionReport:
         index = start_index
         while index < len(self.steps):
+            self._at = index
             if self.boundary_hook is not None:
                 self.boundary_hook(index)
             step = self.steps[index]
             if self.should_stop():
                 return self._interrupted(
                     index, results, started_s, f"by the operator before step {index}"
+                )
+            free = self._free()
+            if free < DISK_RESERVE_BYTES:
+                # Stop while there is room for the checkpoint: a step carried out but
+                # not recorded would be repeated by the resume.
+                return self._disk_full(
+                    index,
+                    results,
+                    started_s,
+                    f"only {free / 1e6:.1f} MB are left on the disk (the run keeps "
+                    f"{DISK_RESERVE_BYTES / 1e6:.0f} MB in hand)",
                 )
             self._log("step_start", step=index, kind=step.kind, what=step.describe())
             resumed = index == start_index and checkpoint is not None
@@ -405,6 +445,32 @@ class Executor:
         self._log("mission_end", completed=True)
         return report
 
+    def _free(self) -> int:
+        if self.free_bytes is not None:
+            return self.free_bytes()
+        try:
+            return shutil.disk_usage(self.run.path).free
+        except OSError:
+            return DISK_RESERVE_BYTES  # unknown: the writes themselves will tell
+
+    def _disk_full(
+        self, index: int, results: dict[str, StationResult], started_s: float, why: str
+    ) -> MissionReport:
+        """The run's files cannot be written: the vehicle stands (writes happen between
+        moves and while it is idle); checkpoint if there is still room, and report."""
+        try:
+            self._checkpoint(index, results, started_s)
+            kept = f"the run is checkpointed at step {index}"
+        except OSError:
+            kept = "the last checkpoint that could be written stands"
+        reason = (
+            f"the disk is full at step {index}: {why}; {kept}. Free space on the disk of "
+            f"{self.run.path}, then resume with --resume {self.run.path}"
+        )
+        with contextlib.suppress(OSError):
+            self._log("mission_stopped", step=index, outcome="disk_full", reason=reason)
+        return self._report(results, started_s, False, StopCause.DISK_FULL, reason, index)
+
     def _vehicle_refusal(self, checkpoint: Checkpoint) -> str | None:
         """Why the vehicle found cannot carry on the checkpoint's run, or None."""
         identity, status = self.link.identity, self.link.status()
@@ -413,7 +479,11 @@ class Executor:
                 f"this is vehicle {identity.unit!r}, the run was on {checkpoint.unit!r}: "
                 "resume it on its own vehicle"
             )
-        if not status.pose_known:
+        # The plan's own start pose comes first: nothing to re-localise before it.
+        sets_pose = checkpoint.next_step < len(self.steps) and isinstance(
+            self.steps[checkpoint.next_step], SetPoseStep
+        )
+        if not status.pose_known and not sets_pose:
             restarted = checkpoint.session and identity.session != checkpoint.session
             why = "it was restarted since the run stopped, and " if restarted else ""
             return (
@@ -642,5 +712,10 @@ class Executor:
             next_step,
             self.plan.tolerance_m,
         )
-        self.run.write_report(report.to_json())
+        try:
+            self.run.write_report(report.to_json())
+        except OSError as exc:
+            if not is_disk_full(exc):
+                raise
+            report.unwritten.append(f"{self.run.report_path.name} ({exc.strerror})")
         return report

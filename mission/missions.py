@@ -20,7 +20,7 @@ from mission.plan import CheckResult
 from mission.plan.compile import Step
 from mission.plan.model import Plan
 from mission.robot import SimulatedRobot
-from mission.runfiles import Checkpoint, RunDir, RunMeta
+from mission.runfiles import Checkpoint, RecordingError, RunDir, RunMeta, is_disk_full
 from vehicle.sim.experiments import run_rng
 
 if TYPE_CHECKING:
@@ -59,11 +59,21 @@ def carry_out(
     progress: Progress | None = None,
     on_serving: Callable[[str], None] | None = None,
     closing: threading.Event | None = None,
+    on_recording_failed: Callable[[str], None] | None = None,
 ) -> MissionReport:
     """Carry the plan out from the start or the checkpoint; the report. The link is
     closed and every observer's file finished, whatever way the run ends; ``closing``
     is set while they are (an abort must wait for it)."""
-    recorder = _recorder(run, on_serving) if run.record or run.view or run.serve else None
+    unwritten: list[str] = []
+    recorder = None
+    if run.record or run.view or run.serve:
+        try:
+            recorder = _recorder(run, on_serving)
+        except RecordingError as exc:
+            # The mission does not depend on its recording: it goes on, and says so.
+            unwritten.append(str(exc))
+            if on_recording_failed is not None:
+                on_recording_failed(str(exc))
     robot = SimulatedRobot(
         run.run_dir.robot_journal,
         run.fail_stations,
@@ -84,15 +94,28 @@ def carry_out(
     odometry = _odometry(run.link)
     _observe_stations(executor, run.plan, recorder, odometry)
     try:
-        return executor.run_mission(run.checkpoint)
+        report = executor.run_mission(run.checkpoint)
     finally:
         if closing is not None:
             closing.set()
         run.link.close()
+        # Each file is finished on its own: one that cannot be written (a full disk)
+        # does not keep the others from being finished, and is named in the report.
         if odometry is not None:
-            odometry.write(run.run_dir.path / run.meta.numbered("odometry", ".npz"))
+            name = run.meta.numbered("odometry", ".npz")
+            try:
+                odometry.write(run.run_dir.path / name)
+            except OSError as exc:
+                if not is_disk_full(exc):
+                    raise
+                unwritten.append(f"{name} ({exc.strerror})")
         if recorder is not None:
-            recorder.close()
+            try:
+                recorder.close()
+            except RecordingError as exc:
+                unwritten.append(str(exc))
+    report.unwritten.extend(unwritten)
+    return report
 
 
 def _recorder(run: MissionRun, on_serving: Callable[[str], None] | None) -> Recorder:

@@ -15,6 +15,7 @@ vehicle's time of each measurement (``heading_deg`` may be left out).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -71,8 +72,14 @@ class OdometryLog:
         rows = np.frombuffer(self._rows, dtype=float).reshape(-1, 13)
         measured = np.array(self._measured, dtype=float).reshape(-1, 4)
         tmp = path.with_name(f".{path.name}.tmp{os.getpid()}.npz")
-        np.savez_compressed(tmp, steps=rows, measured=measured, meta=json.dumps(meta))
-        os.replace(tmp, path)
+        try:
+            np.savez_compressed(tmp, steps=rows, measured=measured, meta=json.dumps(meta))
+            os.replace(tmp, path)
+        except OSError:
+            # A full disk: no partial temporary is left behind; the caller says so.
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            raise
 
 
 class LapLogs:

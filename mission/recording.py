@@ -20,6 +20,8 @@ row ids and some orderings differ from process to process) and are not promised.
 from __future__ import annotations
 
 import math
+import shutil
+import threading
 import uuid
 from datetime import timedelta
 from pathlib import Path
@@ -34,11 +36,16 @@ from mission.links import StepSample, VehicleLink
 from mission.plan.check import CheckResult, ThingKind
 from mission.plan.geometry import footprints
 from mission.plan.model import Plan
+from mission.runfiles import RecordingError
 
 __all__ = ["ENTITY_PATHS", "Recorder", "blueprint", "open_recorder"]
 
 APPLICATION_ID = "trackpilot"
 FLUSH_EVERY = 4096  # steps buffered before a send_columns
+FLUSH_TIMEOUT_S = 60.0  # a healthy file sink drains in well under a second
+SAVE_TIMEOUT_S = 30.0  # and starts in milliseconds
+MIN_FREE_TO_RECORD_BYTES = 64_000_000  # a long mission's recording is some tens of MB
+_ABANDONED: list[rr.RecordingStream] = []
 FOOTPRINT_EVERY = 10  # steps between footprints (shown only at the cursor)
 SIGNALS = (
     ("signals/tracks/left/order", "left_order"),
@@ -180,7 +187,7 @@ class Recorder:
         self.rec.set_log_tick_enabled(False)
         self._memory = self.rec.memory_recording() if memory else None
         if path is not None and not memory:
-            self.rec.save(path, default_blueprint=blueprint())
+            self._save(path)
         elif memory:
             self.rec.send_blueprint(blueprint())
         self._live: list[Any] = []  # live sinks besides the file
@@ -188,6 +195,35 @@ class Recorder:
         self._steps = 0
         self._last_time = -1.0
         self.log_site(checked)
+
+    def _save(self, path: Path) -> None:
+        """Start the file sink; :class:`RecordingError` when the disk has no room for
+        a recording or the sink cannot start (the SDK may block for good on a disk
+        that fills as it opens the file, so it gets a bounded time)."""
+        free = _free_bytes(path)
+        if free < MIN_FREE_TO_RECORD_BYTES:
+            raise RecordingError(
+                f"{path.name}: only {free / 1e6:.0f} MB free on its disk, not recording"
+            )
+        started = threading.Event()
+        failed: list[BaseException] = []
+
+        def save() -> None:
+            try:
+                self.rec.save(path, default_blueprint=blueprint())
+            except Exception as exc:  # the SDK's error type is not part of its API
+                failed.append(exc)
+            finally:
+                started.set()
+
+        threading.Thread(target=save, name="recording-save", daemon=True).start()
+        if not started.wait(SAVE_TIMEOUT_S):
+            # Never dropped, and no flush at exit: either would wait on the stuck sink.
+            _ABANDONED.append(self.rec)
+            rr.unregister_shutdown()
+            raise RecordingError(f"{path.name}: the file sink did not start (a full disk?)")
+        if failed:
+            raise RecordingError(f"{path.name}: cannot be written ({failed[0]})")
 
     # --- live viewing -------------------------------------------------------------
 
@@ -416,13 +452,30 @@ class Recorder:
         )
 
     def close(self) -> bytes | None:
-        """Flush everything and finish the file; the bytes of an in-memory recording."""
+        """Flush everything and finish the file; the bytes of an in-memory recording.
+        :class:`RecordingError` when the file could not be finished (a full disk)."""
         self.flush_steps()
-        self.rec.flush()
+        try:
+            # A sink that failed (no room) never drains: wait a bounded time for it.
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except Exception as exc:  # the SDK's error type is not part of its API
+            self.rec.flush(timeout_sec=0.0)
+            raise RecordingError(f"the recording could not be finished ({exc})") from None
         if self._memory is not None:
             return self._memory.drain_as_bytes()
         self.rec.disconnect()  # finishes the file sink (its footer)
+        if self.path is not None and _free_bytes(self.path) < 1_000_000:
+            raise RecordingError(
+                f"{self.path.name}: the disk is full, the recording may be cut short"
+            )
         return None
+
+
+def _free_bytes(path: Path) -> int:
+    try:
+        return shutil.disk_usage(path.parent).free
+    except OSError:
+        return 1 << 40  # unknown: assume room
 
 
 def _event_text(record: dict[str, Any]) -> str:

@@ -7,6 +7,8 @@ log is read. The checkpoint is replaced atomically (written aside, then renamed)
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import hashlib
 import json
 import math
@@ -22,17 +24,31 @@ from vehicle.legs import LegPosition
 from vehicle.pose import Pose, PoseCovariance
 
 __all__ = [
+    "NO_SPACE_ERRNOS",
     "Checkpoint",
+    "DiskFullError",
+    "RecordingError",
     "RunDir",
     "RunDirError",
     "RunMeta",
     "append_record",
+    "is_disk_full",
     "plan_hash",
     "read_log",
     "recorded_vehicle",
     "resume_run",
+    "robot_done",
     "start_run",
 ]
+
+
+# What a full disk (or a quota, or a file-size limit) answers to a write.
+NO_SPACE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG})
+
+
+def is_disk_full(exc: BaseException) -> bool:
+    """True for an OSError that says there is no room to write."""
+    return isinstance(exc, OSError) and exc.errno in NO_SPACE_ERRNOS
 
 
 def plan_hash(path: Path) -> str:
@@ -142,7 +158,7 @@ class RunDir:
         append_record(self.log_path, record)
 
     def write_meta(self, meta: RunMeta) -> None:
-        (self.path / "run.json").write_text(json.dumps(meta.to_json(), indent=1), encoding="utf-8")
+        self._atomic(self.path / "run.json", meta.to_json())
 
     def write_checkpoint(self, checkpoint: Checkpoint) -> None:
         self._atomic(self.checkpoint_path, checkpoint.to_json())
@@ -157,12 +173,23 @@ class RunDir:
 
     @staticmethod
     def _atomic(path: Path, data: dict[str, Any]) -> None:
+        """Write through a temporary and a rename: the last good file stays in place
+        until the new one is whole, and a failed write leaves no temporary behind."""
         tmp = path.with_suffix(".tmp")
-        with tmp.open("w", encoding="utf-8") as f:
-            json.dump(data, f, indent=1)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        try:
+            _write_json(tmp, data, path)
+        except OSError:
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+            raise
+
+
+def _write_json(tmp: Path, data: dict[str, Any], path: Path) -> None:
+    with tmp.open("w", encoding="utf-8") as f:
+        json.dump(data, f, indent=1)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
 
 
 @dataclass
@@ -253,6 +280,14 @@ class RunDirError(Exception):
     """A run directory that cannot be started or resumed; the message says what to do."""
 
 
+class DiskFullError(RunDirError):
+    """No room on the disk for the run's files; the message says where."""
+
+
+class RecordingError(Exception):
+    """The run's recording could not be finished; the message says why."""
+
+
 @dataclass
 class RunMeta:
     """What a run was started with (``run.json``): a resume runs the same way."""
@@ -314,6 +349,11 @@ def start_run(out: Path | None, plan_name: str, meta: RunMeta) -> RunDir:
         run_dir.write_meta(meta)
     except OSError as exc:
         where = out if out is not None else Path("runs")
+        if is_disk_full(exc):
+            raise DiskFullError(
+                f"the disk is full: the run directory in {where} cannot be written "
+                f"({exc.strerror}); free space on it, or choose another --out"
+            ) from None
         raise RunDirError(
             f"cannot create the run directory in {where}: {exc.strerror or exc}; "
             "choose another --out"
@@ -418,5 +458,13 @@ def resume_run(
                 f"{path}: its checkpoint is damaged ({exc}): start a new run"
             ) from None
     meta.resumes += 1
-    run_dir.write_meta(meta)
+    try:
+        run_dir.write_meta(meta)
+    except OSError as exc:
+        if is_disk_full(exc):
+            raise DiskFullError(
+                f"the disk is full: {path}/run.json cannot be written ({exc.strerror}); "
+                "free space on it, then resume"
+            ) from None
+        raise RunDirError(f"{path}/run.json cannot be written: {exc.strerror or exc}") from None
     return run_dir, meta, checkpoint

@@ -45,6 +45,7 @@ class ExitCode(IntEnum):
     # The mission completed, but not every station is known to be within tolerance:
     # some are unverified or outside, or failed and skipped (--skip-failed).
     COMPLETED_UNSETTLED = 5
+    DISK_FULL = 6  # the run's files could not be written: free space, then --resume
     INTERRUPTED = 130  # Ctrl-C: a controlled stop
 
 

@@ -39,6 +39,7 @@ from mission.plan.compile import Step
 from mission.plan.model import Plan
 from mission.runfiles import (
     Checkpoint,
+    DiskFullError,
     RunDir,
     RunDirError,
     RunMeta,
@@ -61,6 +62,7 @@ EXIT_CODES = {
     StopCause.LINK: ExitCode.LINK_LOST,
     StopCause.OPERATOR: ExitCode.INTERRUPTED,
     StopCause.REFUSED: ExitCode.FAILED,
+    StopCause.DISK_FULL: ExitCode.DISK_FULL,
 }
 
 
@@ -204,6 +206,15 @@ def run(
     report = _carry_out(mission, None if as_json else _Progress(steps, len(p.stations)))
     _print_report(report, as_json)
     code = EXIT_CODES[report.cause]
+    if report.unwritten:
+        for what in report.unwritten:
+            say(f"error: not written: {what}")
+        if code in (ExitCode.COMPLETED, ExitCode.COMPLETED_UNSETTLED):
+            say(
+                f"error: the mission {'completed' if report.completed else 'stopped'}, but the "
+                f"disk is full: free space on the disk of {report.run_dir}"
+            )
+            raise typer.Exit(ExitCode.DISK_FULL)
     if code != ExitCode.COMPLETED:
         say(f"error: mission not completed: {report.reason}")
         raise typer.Exit(code)
@@ -289,6 +300,9 @@ def _open_run_dir(
                 check=lambda checkpoint: restore_results(checkpoint, plan),
             )
         return start_run(out_dir, plan.name, meta), meta, None
+    except DiskFullError as exc:
+        say(f"error: {exc}")
+        raise typer.Exit(ExitCode.DISK_FULL) from None
     except RunDirError as exc:
         raise fail(str(exc)) from None
 
@@ -349,6 +363,7 @@ def _carry_out(mission: MissionRun, progress: _Progress | None) -> MissionReport
             progress=progress.update if progress is not None else None,
             on_serving=on_serving,
             closing=closing,
+            on_recording_failed=lambda why: say(f"warning: {why}; the mission goes on"),
         )
     except KeyboardInterrupt:
         if progress is not None:

@@ -152,3 +152,88 @@ def test_sigterm_stops_like_ctrl_c_and_a_second_signal_leaves_the_files_whole(tm
     resumed = runner.invoke(app, ["run", str(plan), "--resume", str(out), "--json", "--no-record"])
     assert resumed.exit_code in (0, 5), resumed.output
     assert json.loads(resumed.stdout)["completed"]
+
+
+def _run_with_file_size_limit(limit_bytes: int, *args: str) -> subprocess.CompletedProcess[str]:
+    """``trackpilot ARGS`` where no file may grow beyond ``limit_bytes``: a write past it
+    fails with EFBIG, as one on a full disk fails with ENOSPC."""
+    import resource
+
+    def limited() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    return subprocess.run(
+        [sys.executable, "-m", "mission.cli", *args],
+        cwd=ROOT,
+        preexec_fn=limited,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+
+
+def test_a_full_disk_after_the_mission_is_an_error_of_its_own_and_leaves_no_temporaries(
+    tmp_path,
+):
+    out = tmp_path / "r"
+    done = _run_with_file_size_limit(65536, "run", SMALL, "--out", str(out))
+    assert done.returncode == 6, done.stderr
+    assert "Traceback" not in done.stderr
+    assert "not written: odometry.npz" in done.stderr
+    assert "the mission completed, but the disk is full" in done.stderr
+    assert not [p for p in out.iterdir() if ".tmp" in p.name]
+    for name in ("run.json", "checkpoint.json", "report.json"):
+        json.loads((out / name).read_text(encoding="utf-8"))
+
+
+def test_a_disk_that_fills_during_the_mission_stops_it_resumably(tmp_path):
+    out = tmp_path / "r"
+    # run.jsonl outgrows 2.5 kB after a few steps; the checkpoint (2 kB) still fits.
+    stopped = _run_with_file_size_limit(2500, "run", SMALL, "--out", str(out), "--no-record")
+    assert stopped.returncode == 6, stopped.stderr
+    assert "the disk is full at step" in stopped.stderr and "--resume" in stopped.stderr
+    assert "Traceback" not in stopped.stderr
+    step = json.loads((out / "checkpoint.json").read_text(encoding="utf-8"))["next_step"]
+    assert step > 0
+    resumed = resume(out, "--json")
+    assert resumed.exit_code == 0, resumed.output
+    journal = [json.loads(line) for line in (out / "robot.jsonl").read_text().splitlines()]
+    done = [r["station"] for r in journal if r["event"] == "done"]
+    assert sorted(done) == ["A", "B", "C"]  # each station worked once
+
+
+def test_a_nearly_full_disk_stops_before_the_first_step_and_records_nothing(tmp_path, monkeypatch):
+    import shutil
+
+    real = shutil.disk_usage
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: real(p)._replace(free=3_000_000))
+    out = tmp_path / "r"
+    result = runner.invoke(app, ["run", SMALL, "--out", str(out)])
+    assert result.exit_code == 6, result.output
+    assert "only 3 MB free on its disk, not recording" in result.output
+    assert "the disk is full at step 0: only 3.0 MB are left" in result.output
+    monkeypatch.undo()
+    assert resume(out).exit_code == 0
+
+
+def test_a_recording_whose_file_sink_never_starts_does_not_hold_up_the_mission(
+    tmp_path, monkeypatch
+):
+    import threading
+
+    import rerun as rr
+
+    import mission.recording as recording
+
+    stuck = threading.Event()
+    monkeypatch.setattr(rr.RecordingStream, "save", lambda *a, **k: stuck.wait(30))
+    monkeypatch.setattr(recording, "SAVE_TIMEOUT_S", 0.2)
+    monkeypatch.setattr(rr, "unregister_shutdown", lambda: None)
+    out = tmp_path / "r"
+    result = runner.invoke(app, ["run", SMALL, "--out", str(out)])
+    stuck.set()
+    assert result.exit_code == 6, result.output
+    assert "the file sink did not start" in result.output
+    assert "the mission goes on" in result.output
+    assert json.loads((out / "report.json").read_text(encoding="utf-8"))["completed"]
