@@ -120,6 +120,9 @@ class TcpLink:
         sock = socket.create_connection((host, port), timeout=timeout_s)
         reader = sock.makefile("rb")
         hello = json.loads(reader.readline(MAX_LINE_BYTES + 1) or b"{}")
+        if isinstance(hello, dict) and hello.get("type") == "error":
+            sock.close()
+            raise ConnectionError(f"the vehicle refused the connection: {hello.get('reason')}")
         if not isinstance(hello, dict) or hello.get("type") != "hello":
             raise ValueError("the peer is not a trackpilot vehicle")
         if hello.get("protocol") != PROTOCOL_VERSION:

@@ -67,6 +67,7 @@ __all__ = ["TELEMETRY_COLUMNS", "ServerConfig", "VehicleServer", "is_loopback", 
 
 TELEMETRY_PERIOD_S = 0.1  # telemetry rows go out in batches this often
 WATCH_PERIOD_S = 0.02  # the heartbeat watch's period
+LAGGING_MESSAGES = 16  # queued for a client: about a second behind, it may be evicted
 ACCEPT_RETRY_S = 0.5  # after the accept failed for lack of resources (too many open files)
 LOG = logging.getLogger("trackpilot.server")
 TELEMETRY_COLUMNS = [
@@ -119,7 +120,9 @@ class ServerConfig:
     max_messages_per_s: float = 50.0  # per client, averaged over a second
     max_bad_messages: int = 10  # malformed messages an authenticated client may send
     send_queue_messages: int = 256  # about 20 s of status and telemetry; beyond: dropped
-    send_buffer_bytes: int | None = None  # the sockets' send buffer (None: the system's)
+    # Each connection's send buffer: a client that stops reading fills it in seconds,
+    # and is dropped when a send then blocks for client_send_timeout_s.
+    send_buffer_bytes: int | None = 65536
 
 
 @dataclass
@@ -296,13 +299,21 @@ class VehicleServer:
             self._clients = [c for c in self._clients if c.alive]
             full = len(self._clients) >= self.config.max_clients
             pending = [c for c in self._clients if not c.authenticated]
+            lagging = [
+                c
+                for c in self._clients
+                if c is not self._controller and c.outbox.qsize() >= LAGGING_MESSAGES
+            ]
+            evicted = None
             if full and pending:
                 # The oldest connection that has not authenticated makes room: a flood of
                 # idle connections cannot keep an operator's e-stop out.
                 evicted = min(pending, key=lambda c: c.connected)
+            elif full and lagging:
+                # Then a client that does not read what it is sent (never the holder).
+                evicted = max(lagging, key=lambda c: c.outbox.qsize())
+            if evicted is not None:
                 self._clients.remove(evicted)
-            else:
-                evicted = None
             if not full or evicted is not None:
                 self._clients.append(client)
         if evicted is not None:

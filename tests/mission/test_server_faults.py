@@ -236,3 +236,36 @@ def test_the_accept_loop_survives_running_out_of_descriptors(serve, caplog):
     text = caplog.text
     assert "cannot accept connections: Too many open files" in text
     assert "accepting connections again" in text
+
+
+def test_a_full_server_makes_room_by_dropping_a_client_that_does_not_read(serve):
+    # A send blocked for 30 s would drop the sleeper anyway; here the newcomer must.
+    server, _, _ = running(serve, max_clients=3, send_buffer_bytes=4096, client_send_timeout_s=30.0)
+    readers = [Raw(server.port) for _ in range(2)]
+    for r in readers:
+        assert r.auth()["type"] == "auth_ok"
+    sleeper = socket.socket()
+    sleeper.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    sleeper.connect(("127.0.0.1", server.port))
+    sleeper.sendall(b'{"type": "auth"}\n{"type": "subscribe", "telemetry": true}\n')
+    heard = b""
+    while b"auth_ok" not in heard:
+        heard += sleeper.recv(4096)  # then it reads no more
+    # Full of clients that read: a new one is told so, in words the link passes on.
+    with pytest.raises(ConnectionError, match="the server has 3 clients already"):
+        TcpLink.connect("127.0.0.1", server.port)
+    # Once the sleeper is behind by 16 messages, it gives its place to a newcomer.
+    for _ in range(5000):
+        for r in readers:
+            r.read()  # keep the readers reading
+        with server._lock:
+            if any(c.outbox.qsize() >= 16 for c in server._clients):
+                break
+    else:
+        raise AssertionError("the sleeper never fell behind")
+    link = TcpLink.connect("127.0.0.1", server.port)
+    try:
+        assert link.status() is not None
+    finally:
+        link.close()
+        sleeper.close()
