@@ -193,6 +193,7 @@ class Recorder:
         self._live: list[Any] = []  # live sinks besides the file
         self._rows: list[StepSample] = []
         self._steps = 0
+        self._events = 0
         self._last_time = -1.0
         self.log_site(checked)
 
@@ -408,7 +409,9 @@ class Recorder:
         # file, and early flushes would cut the columns into many small chunks.
         self.rec.set_time("vehicle_time", duration=time_s)
         self.rec.set_time("step", sequence=self._steps + len(self._rows))
-        self.rec.log("events", rr.TextLog(text, level=level))
+        # Numbered, so that a reader finds an event lost to damage (replay --summary).
+        self.rec.log("events", rr.TextLog(text, level=level), rr.AnyValues(event_seq=self._events))
+        self._events += 1
 
     def log_station(
         self,

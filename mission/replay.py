@@ -3,6 +3,7 @@ content fingerprints, and headless screenshots through rerun's own viewer."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import shutil
@@ -86,6 +87,17 @@ def readable(path: Path, scratch: Path) -> Path:
     from rerun.chunk import RrdReader
 
     warnings.filterwarnings("ignore", message="RRD file has no footer")
+    # First in a child process: a damaged file can crash the SDK's native reader
+    # (an abort, not an exception), and that must not take the command with it.
+    probe = subprocess.run(
+        [sys.executable, "-c", _PROBE, str(path)],
+        capture_output=True,
+        env={**os.environ, "RERUN_ANALYTICS": "0"},
+    )
+    if probe.returncode < 0 or probe.returncode > 1:
+        raise ReplayError(
+            f"{path} is damaged: the recording reader crashed on it (exit {probe.returncode})"
+        )
     try:
         RrdReader(path).stream().to_chunks()
         return path
@@ -112,6 +124,66 @@ def readable(path: Path, scratch: Path) -> Path:
     return copy
 
 
+_PROBE = """
+import sys, warnings
+warnings.filterwarnings("ignore")
+from rerun.chunk import RrdReader
+try:
+    RrdReader(sys.argv[1]).stream().to_chunks()
+except Exception:
+    sys.exit(1)
+"""
+MAX_STEP_GAP_S = 5.0  # the control loop logs every 50 ms step; a longer gap is a hole
+MAX_RUN_S = 7 * 86400.0  # a mission of a week is beyond any site's
+MAX_PERIOD_S = 0.06  # the loop's longest period (50 ms and its jitter), with margin
+
+
+def _check_consistent(
+    path: Path, steps: list[float], times: list[float], seqs: list[int], *, ended: bool
+) -> None:
+    """ReplayError when what was read cannot be one run's recording: times running
+    backwards or jumping, the same steps twice (two recordings in one file), events
+    missing from their numbering."""
+    if any(not math.isfinite(t) or t < 0 for t in times):
+        raise ReplayError(f"{path} is damaged: a time that is negative or not a number")
+    beyond = [t for t in times if t > MAX_RUN_S]
+    if beyond:
+        raise ReplayError(
+            f"{path} is damaged: a time of {max(beyond):.0f} s, longer than any run "
+            f"({MAX_RUN_S / 86400:.0f} days)"
+        )
+    if steps:
+        ordered = sorted(steps)
+        if len(set(ordered)) != len(ordered):
+            raise ReplayError(
+                f"{path} holds the same control steps twice: two recordings in one file, "
+                "or a damaged one; replay each run's own recording"
+            )
+        gap = max((b - a for a, b in itertools.pairwise(ordered)), default=0.0)
+        if gap > MAX_STEP_GAP_S:
+            raise ReplayError(f"{path} is damaged: its control steps break off for {gap:.1f} s")
+        # A run that ended flushed every step; one that crashed may have left the last
+        # FLUSH_EVERY steps unwritten while its events went out.
+        from mission.recording import FLUSH_EVERY
+
+        unflushed = 0.0 if ended else FLUSH_EVERY * MAX_PERIOD_S
+        low, high = ordered[0] - 1.0, ordered[-1] + 1.0 + unflushed
+        outside = [t for t in times if not low <= t <= high]
+        if outside:
+            raise ReplayError(
+                f"{path} is damaged: a time of {max(outside, key=abs):.1f} s lies outside "
+                f"its control steps ({ordered[0]:.1f}-{ordered[-1]:.1f} s)"
+            )
+    if seqs:
+        if len(set(seqs)) != len(seqs):
+            raise ReplayError(f"{path} holds the same events twice: two recordings in one file")
+        missing = sorted(set(range(max(seqs) + 1)) - set(seqs))
+        if missing:
+            raise ReplayError(
+                f"{path} is damaged: {len(missing)} of its {max(seqs) + 1} events are missing"
+            )
+
+
 def _seconds(column: Any) -> list[float]:
     import pyarrow as pa
 
@@ -127,17 +199,23 @@ def summarise(path: Path) -> RecordingSummary:
         chunks = RrdReader(readable(path, Path(scratch))).stream().to_chunks()
     entities: set[str] = set()
     last: dict[str, dict[str, Any]] = {}
+    step_times: list[float] = []
+    all_times: list[float] = []
+    seqs: list[int] = []
     for chunk in chunks:
         entity = chunk.entity_path
         entities.add(entity)
         batch = chunk.to_record_batch()
         names = batch.schema.names
+        times = []
         if "vehicle_time" in names:
             times = _seconds(batch.column("vehicle_time"))
-            if times:
-                summary.duration_s = max(summary.duration_s, max(times))
+            all_times += times
         if entity == "/site/vehicle/estimated" and not chunk.is_static:
             summary.steps += batch.num_rows
+            step_times += times
+        if entity == "/events" and "event_seq" in names:
+            seqs += [int((v or [-1])[0]) for v in batch.column("event_seq").to_pylist()]
         if entity == "/events" and "TextLog:text" in names:
             texts = batch.column("TextLog:text").to_pylist()
             levels = (
@@ -159,6 +237,12 @@ def summarise(path: Path) -> RecordingSummary:
                     "tolerance_m": (tol or [None])[0],
                     "t": round(t, 3),
                 }
+    ended = any(
+        text.startswith(("mission_end", "mission_stopped", "mission_refused"))
+        for _, _, text in summary.events
+    )
+    _check_consistent(path, step_times, all_times, seqs, ended=ended)
+    summary.duration_s = max(all_times, default=0.0)
     summary.events.sort(key=lambda e: e[0])
     summary.stations = sorted(last.values(), key=lambda s: s["t"])
     summary.entities = sorted(entities)
@@ -243,7 +327,10 @@ def screenshot(files: list[Path], png: Path, at_s: float | None, timeout_s: floa
             # A few frames at the new time, and the viewer's start-up notices (drawn over
             # the top right view for the first seconds) gone.
             time.sleep(max(1.5, started + NOTICES_S - time.monotonic()))
-            client.save_screenshot(str(png))
+            try:
+                client.save_screenshot(str(png))
+            except Exception as exc:  # the viewer client's errors are not part of its API
+                raise ReplayError(f"the viewer could not write {png}: {exc}") from None
             wait_until = time.monotonic() + 30
             while not png.exists() and time.monotonic() < wait_until:
                 time.sleep(0.1)
@@ -280,14 +367,21 @@ def _connect_viewer(proc: subprocess.Popen[bytes], port: int, deadline: float) -
     while True:
         if proc.poll() is not None:
             err = proc.stderr.read() if proc.stderr is not None else b""
-            detail = err.decode(errors="replace").strip().splitlines()[-2:]
-            text = " ".join(detail).lower()
+            lines = err.decode(errors="replace").strip().splitlines()
+            text = "\n".join(lines).lower()
+            # The viewer's last lines are its troubleshooting links: say what failed.
+            why = next(
+                (ln.strip() for ln in lines if "panicked" in ln or " ERROR " in ln),
+                " | ".join(lines[-2:]),
+            )
+            renders = ("vulkan", "adapter", "render context", "wgpu", "software rasterizer")
             hint = (
-                " (headless rendering needs a Vulkan driver: apt-get install mesa-vulkan-drivers)"
-                if "vulkan" in text or "adapter" in text
+                ": headless rendering needs a Vulkan driver for the CPU "
+                "(Debian/Ubuntu: apt-get install mesa-vulkan-drivers)"
+                if any(w in text for w in renders)
                 else ""
             )
-            raise ReplayError(f"the headless viewer did not start{hint}: {' | '.join(detail)}")
+            raise ReplayError(f"the headless viewer did not start{hint} ({why})")
         try:
             client = ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")
             client.get_state()

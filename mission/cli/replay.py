@@ -53,6 +53,12 @@ def replay(
     """Open a run's recording in the viewer; or serve it, screenshot it, summarise it."""
     if at is not None and (screenshot_to is None or not math.isfinite(at) or at < 0):
         raise fail("--at needs --screenshot and a time of zero or more seconds")
+    if screenshot_to is not None:
+        folder = screenshot_to.resolve().parent
+        if not folder.is_dir():
+            raise fail(f"--screenshot {screenshot_to}: the folder {folder} does not exist")
+        if not os.access(folder, os.W_OK):
+            raise fail(f"--screenshot {screenshot_to}: the folder {folder} is not writable")
     with warnings.catch_warnings(record=True) as notes:
         warnings.simplefilter("always", TornRecording)
         try:

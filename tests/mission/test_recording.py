@@ -13,7 +13,7 @@ from rerun.chunk import RrdReader
 from typer.testing import CliRunner
 
 from mission.cli import app
-from mission.replay import fingerprint, summarise
+from mission.replay import ReplayError, fingerprint, summarise
 
 ROOT = Path(__file__).parents[2]
 SMALL = ROOT / "tests" / "plans" / "small-room.yaml"
@@ -370,3 +370,76 @@ def test_view_without_a_display_creates_nothing(tmp_path, monkeypatch):
     result = runner.invoke(app, ["run", str(SMALL), "--out", str(out), "--view"])
     assert result.exit_code == 2 and "--view needs a display" in result.output
     assert not out.exists()
+
+
+def test_two_recordings_in_one_file_are_reported(run_dir, tmp_path):
+    out, _ = run_dir
+    data = (out / "recording.rrd").read_bytes()
+    double = tmp_path / "double.rrd"
+    double.write_bytes(data + data)
+    result = runner.invoke(app, ["replay", str(double), "--summary"])
+    assert result.exit_code == 2 and "the same control steps twice" in result.output
+
+
+def test_a_bit_flip_gives_the_true_figures_or_is_reported(run_dir, tmp_path):
+    # Rerun's files carry no checksum, so a flip inside a value goes unseen; what the
+    # summary states (duration, steps, events) must be the true figures or an error.
+    import random
+
+    out, _ = run_dir
+    original = summarise(out / "recording.rrd")
+    data = (out / "recording.rrd").read_bytes()
+    rng = random.Random(11)
+    damaged = tmp_path / "recording.rrd"
+    reported = 0
+    for _ in range(6):
+        flipped = bytearray(data)
+        position = rng.randrange(len(data))
+        flipped[position] ^= 1 << rng.randrange(8)
+        damaged.write_bytes(bytes(flipped))
+        result = runner.invoke(app, ["replay", str(damaged), "--summary", "--json"])
+        if result.exit_code != 0:
+            assert result.exit_code == 2 and "Traceback" not in result.output, result.output
+            reported += 1
+            continue
+        (summary,) = json.loads(result.stdout)
+        assert summary["duration_s"] == pytest.approx(original.duration_s, abs=0.01), position
+        assert summary["steps"] == original.steps, position
+        assert len(summary["events"]) == len(original.events), position
+
+
+def test_an_event_lost_or_a_time_out_of_place_is_reported(tmp_path):
+    from mission.plan import check_plan, load_plan
+    from mission.recording import Recorder
+
+    plan = load_plan(SMALL).plan
+    checked = check_plan(plan)
+    for name, damage, says in (
+        ("lost.rrd", "lose", "1 of its 4 events are missing"),
+        ("late.rrd", "late", "longer than any run"),
+    ):
+        path = tmp_path / name
+        rec = Recorder(path, run_key=name, plan=plan, checked=checked)
+        rec.log_event(0.0, "mission_start")
+        if damage == "lose":
+            rec._events += 1  # as if that event's chunk were lost
+        rec.log_event(1e7 if damage == "late" else 1.0, "work_start: station=A")
+        rec.log_event(2.0, "mission_end: completed=True")
+        rec.close()
+        with pytest.raises(ReplayError, match=says):
+            summarise(path)
+
+
+def test_a_screenshot_into_a_missing_folder_is_refused_before_the_viewer_starts(run_dir):
+    out, _ = run_dir
+    result = runner.invoke(app, ["replay", str(out), "--screenshot", "/nonexistent-dir/s.png"])
+    assert result.exit_code == 2 and "does not exist" in result.output
+
+
+def test_without_a_vulkan_driver_the_screenshot_names_the_package(run_dir, tmp_path, monkeypatch):
+    # The Vulkan loader reads its drivers from here: none, as on a machine without one.
+    monkeypatch.setenv("VK_ICD_FILENAMES", str(tmp_path / "no-driver.json"))
+    out, _ = run_dir
+    result = runner.invoke(app, ["replay", str(out), "--screenshot", str(tmp_path / "s.png")])
+    assert result.exit_code == 2, result.output
+    assert "needs a Vulkan driver" in result.output and "mesa-vulkan-drivers" in result.output
