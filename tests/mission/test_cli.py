@@ -129,6 +129,11 @@ SMALL_PLAN = "tests/plans/small-room.yaml"
             ["run", SMALL_PLAN, "--vehicle", "tcp://127.0.0.1:1", "--secret-file", "/nonexistent"],
             "cannot read the secret file",
         ),
+        (
+            ["run", SMALL_PLAN, "--vehicle", "tcp://127.0.0.1:1", "--secret-file", "/tmp"],
+            "cannot read the secret file",
+        ),
+        (["replay", "runs", "--screenshot", "/nonexistent-dir/s.png"], "does not exist"),
     ],
 )
 def test_bad_values_get_one_clear_error_and_exit_2(args, says, monkeypatch):

@@ -443,3 +443,13 @@ def test_without_a_vulkan_driver_the_screenshot_names_the_package(run_dir, tmp_p
     result = runner.invoke(app, ["replay", str(out), "--screenshot", str(tmp_path / "s.png")])
     assert result.exit_code == 2, result.output
     assert "needs a Vulkan driver" in result.output and "mesa-vulkan-drivers" in result.output
+
+
+def test_a_crash_of_the_native_reader_is_reported_not_suffered(run_dir, monkeypatch):
+    import mission.replay as replay
+
+    # Stands in for the SDK aborting on a damaged file (a Rust panic ends in abort).
+    monkeypatch.setattr(replay, "_PROBE", "import os; os.abort()")
+    out, _ = run_dir
+    result = runner.invoke(app, ["replay", str(out), "--summary"])
+    assert result.exit_code == 2 and "the recording reader crashed on it" in result.output

@@ -269,3 +269,53 @@ def test_a_full_server_makes_room_by_dropping_a_client_that_does_not_read(serve)
     finally:
         link.close()
         sleeper.close()
+
+
+def test_a_crowd_of_unauthenticated_flooders_does_not_stop_a_moving_vehicle(serve):
+    import threading
+
+    server, runtime, vehicle = running(serve)
+    link = TcpLink.connect("127.0.0.1", server.port, holder="mission")
+    stop = threading.Event()
+
+    def flood() -> None:
+        while not stop.is_set():
+            try:
+                with socket.create_connection(("127.0.0.1", server.port), timeout=5) as s:
+                    s.sendall(b"[]\n" * 64)
+                    s.recv(4096)
+            except OSError:
+                pass
+
+    flooders = [threading.Thread(target=flood, daemon=True) for _ in range(16)]
+    try:
+        for t in flooders:
+            t.start()
+        outcome = link.execute(Line(0.5))
+    finally:
+        stop.set()
+        link.close()
+    assert outcome.kind == "done", outcome  # no stall e-stop, no lost link
+    assert runtime.stall_trips == 0
+    assert vehicle.truth.x_m == pytest.approx(0.5, abs=0.02)
+
+
+def test_serving_beyond_loopback_warns_that_the_link_is_not_encrypted(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    secret = tmp_path / "secret"
+    secret.write_text("a secret of more than sixteen characters", encoding="utf-8")
+    command = [sys.executable, "-m", "mission.cli", "vehicle", "serve", "--sim", "--port", "0"]
+    command += ["--bind", "0.0.0.0", "--secret-file", str(secret)]
+    proc = subprocess.Popen(
+        command, cwd=Path(__file__).parents[2], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL
+    )
+    try:
+        assert proc.stderr is not None
+        first = proc.stderr.readline().decode()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+    assert "not encrypted" in first and "VPN or an SSH tunnel" in first
