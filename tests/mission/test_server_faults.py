@@ -319,3 +319,39 @@ def test_serving_beyond_loopback_warns_that_the_link_is_not_encrypted(tmp_path):
         proc.terminate()
         proc.wait(timeout=30)
     assert "not encrypted" in first and "VPN or an SSH tunnel" in first
+
+
+def test_the_lease_lapses_while_clients_that_do_not_read_hold_their_sends(serve):
+    # Their writers stay blocked for up to 30 s: had the heartbeat watch to wait for
+    # any send, the lapse would come only after them.
+    server, _, _ = running(serve, send_buffer_bytes=4096, client_send_timeout_s=30.0)
+    sleepers = []
+    for _ in range(4):
+        s = socket.socket()
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        s.connect(("127.0.0.1", server.port))
+        s.sendall(b'{"type": "auth"}\n{"type": "subscribe", "telemetry": true}\n')
+        sleepers.append(s)
+    observer = Raw(server.port)
+    assert observer.auth()["type"] == "auth_ok"
+    for _ in range(5000):
+        observer.read()
+        with server._lock:
+            if sum(c.outbox.qsize() >= 16 for c in server._clients) == len(sleepers):
+                break
+    else:
+        raise AssertionError("the sleepers never fell behind")
+    holder = Raw(server.port)
+    assert holder.auth()["type"] == "auth_ok" and holder.acquire()["type"] == "accepted"
+    holder.send({"type": "heartbeat", "seq": 1})  # and then nothing
+    observer.sock.settimeout(25)
+    lapsed = None
+    while lapsed is None:
+        msg = observer.read()
+        assert msg is not None
+        if msg.get("type") == "event" and msg.get("kind") == "heartbeat_lost":
+            lapsed = msg
+    assert "raw test client" in lapsed["detail"]
+    assert server.dropped_clients == []  # the sleepers are all still there, blocked
+    for s in sleepers:
+        s.close()
