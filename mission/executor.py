@@ -23,6 +23,7 @@ import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
+from pathlib import Path
 from typing import Any, Literal
 
 from mission.links import Capabilities, LinkStatus, Outcome, VehicleLink
@@ -306,6 +307,39 @@ class MissionReport:
         }
 
 
+def vehicle_refusal(link: VehicleLink, steps: list[Step], checkpoint: Checkpoint) -> str | None:
+    """Why the vehicle found cannot carry on the checkpoint's run, or None."""
+    identity, status = link.identity, link.status()
+    if checkpoint.unit and identity.unit != checkpoint.unit:
+        return (
+            f"this is vehicle {identity.unit!r}, the run was on {checkpoint.unit!r}: "
+            "resume it on its own vehicle"
+        )
+    # The plan's own start pose comes first: nothing to re-localise before it.
+    sets_pose = checkpoint.next_step < len(steps) and isinstance(
+        steps[checkpoint.next_step], SetPoseStep
+    )
+    if not status.pose_known and not sets_pose:
+        restarted = checkpoint.session and identity.session != checkpoint.session
+        why = "it was restarted since the run stopped, and " if restarted else ""
+        return (
+            f"the vehicle does not know where it stands ({why}its pose is not known): "
+            "re-localise it first, with `trackpilot vehicle set-pose X Y HEADING_DEG` "
+            "from a survey of where it stands, or a landmark check or total-station "
+            "fix; then resume"
+        )
+    return None
+
+
+def free_bytes_at(path: Path) -> int:
+    """Free bytes on the disk of ``path`` (the reserve itself when it cannot be told:
+    then the writes will tell)."""
+    try:
+        return shutil.disk_usage(path).free
+    except OSError:
+        return DISK_RESERVE_BYTES
+
+
 @dataclass
 class Executor:
     """Carries out the compiled steps of a plan."""
@@ -370,7 +404,7 @@ class Executor:
         started_s = self.link.status().time_s - elapsed_before
         refused = missing_capability(self.plan.name, self.steps, self.link.capabilities)
         if refused is None and checkpoint is not None:
-            refused = self._vehicle_refusal(checkpoint)
+            refused = vehicle_refusal(self.link, self.steps, checkpoint)
         if refused is not None:
             # Nothing moved, and the checkpoint stays as it was for a later resume.
             self._log("mission_refused", step=start_index, reason=refused)
@@ -412,7 +446,7 @@ class Executor:
                 return self._interrupted(
                     index, results, started_s, f"by the operator before step {index}"
                 )
-            free = self._free()
+            free = self.free_bytes() if self.free_bytes else free_bytes_at(self.run.path)
             if free < DISK_RESERVE_BYTES:
                 # Stop while there is room for the checkpoint: a step carried out but
                 # not recorded would be repeated by the resume.
@@ -445,14 +479,6 @@ class Executor:
         self._log("mission_end", completed=True)
         return report
 
-    def _free(self) -> int:
-        if self.free_bytes is not None:
-            return self.free_bytes()
-        try:
-            return shutil.disk_usage(self.run.path).free
-        except OSError:
-            return DISK_RESERVE_BYTES  # unknown: the writes themselves will tell
-
     def _disk_full(
         self, index: int, results: dict[str, StationResult], started_s: float, why: str
     ) -> MissionReport:
@@ -470,29 +496,6 @@ class Executor:
         with contextlib.suppress(OSError):
             self._log("mission_stopped", step=index, outcome="disk_full", reason=reason)
         return self._report(results, started_s, False, StopCause.DISK_FULL, reason, index)
-
-    def _vehicle_refusal(self, checkpoint: Checkpoint) -> str | None:
-        """Why the vehicle found cannot carry on the checkpoint's run, or None."""
-        identity, status = self.link.identity, self.link.status()
-        if checkpoint.unit and identity.unit != checkpoint.unit:
-            return (
-                f"this is vehicle {identity.unit!r}, the run was on {checkpoint.unit!r}: "
-                "resume it on its own vehicle"
-            )
-        # The plan's own start pose comes first: nothing to re-localise before it.
-        sets_pose = checkpoint.next_step < len(self.steps) and isinstance(
-            self.steps[checkpoint.next_step], SetPoseStep
-        )
-        if not status.pose_known and not sets_pose:
-            restarted = checkpoint.session and identity.session != checkpoint.session
-            why = "it was restarted since the run stopped, and " if restarted else ""
-            return (
-                f"the vehicle does not know where it stands ({why}its pose is not known): "
-                "re-localise it first, with `trackpilot vehicle set-pose X Y HEADING_DEG` "
-                "from a survey of where it stands, or a landmark check or total-station "
-                "fix; then resume"
-            )
-        return None
 
     def _interrupted(
         self, index: int, results: dict[str, StationResult], started_s: float, why: str

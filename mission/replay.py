@@ -135,6 +135,7 @@ except Exception:
 """
 MAX_STEP_GAP_S = 5.0  # the control loop logs every 50 ms step; a longer gap is a hole
 MAX_RUN_S = 7 * 86400.0  # a mission of a week is beyond any site's
+SPAN_MARGIN_S = 60.0  # events this far beyond the steps' span are still plausible
 MAX_PERIOD_S = 0.06  # the loop's longest period (50 ms and its jitter), with margin
 
 
@@ -167,7 +168,8 @@ def _check_consistent(
         from mission.recording import FLUSH_EVERY
 
         unflushed = 0.0 if ended else FLUSH_EVERY * MAX_PERIOD_S
-        low, high = ordered[0] - 1.0, ordered[-1] + 1.0 + unflushed
+        # Over TCP the last events may follow the last telemetry row by seconds.
+        low, high = ordered[0] - SPAN_MARGIN_S, ordered[-1] + SPAN_MARGIN_S + unflushed
         outside = [t for t in times if not low <= t <= high]
         if outside:
             raise ReplayError(

@@ -30,33 +30,30 @@ closes an unauthenticated connection, and a message rate per client
 from __future__ import annotations
 
 import contextlib
-import errno
 import hashlib
 import hmac
 import ipaddress
 import json
-import logging
 import queue
 import secrets
 import socket
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
+from vehicle.clients import Client, Limits, accept_loop, make_room, read_lines
 from vehicle.commands import EStop, Reset, Stop
 from vehicle.io import Outputs
 from vehicle.pose import Pose
 from vehicle.protocol import (
-    MAX_LINE_BYTES,
     PROTOCOL_VERSION,
     Capabilities,
     ProtocolError,
     VehicleStatus,
     decode_command,
     encode_command,
-    encode_line,
     encode_status,
     finite_number,
 )
@@ -67,9 +64,7 @@ __all__ = ["TELEMETRY_COLUMNS", "ServerConfig", "VehicleServer", "is_loopback", 
 
 TELEMETRY_PERIOD_S = 0.1  # telemetry rows go out in batches this often
 WATCH_PERIOD_S = 0.02  # the heartbeat watch's period
-LAGGING_MESSAGES = 16  # queued for a client: about a second behind, it may be evicted
-ACCEPT_RETRY_S = 0.5  # after the accept failed for lack of resources (too many open files)
-LOG = logging.getLogger("trackpilot.server")
+
 TELEMETRY_COLUMNS = [
     "time_s",
     "x_m",
@@ -125,75 +120,6 @@ class ServerConfig:
     send_buffer_bytes: int | None = 65536
 
 
-@dataclass
-class _Client:
-    sock: socket.socket
-    address: str
-    nonce: str
-    send_timeout_s: float = 1.0
-    authenticated: bool = False
-    last_seq: int = -1
-    last_heartbeat: float = field(default_factory=time.monotonic)
-    connected: float = field(default_factory=time.monotonic)
-    alive: bool = True
-    telemetry: bool = False  # subscribed to the per-step telemetry
-    name: str = ""  # who holds control through this connection, as it said
-    bad_messages: int = 0
-    dropped: bool = False  # for not reading what it was sent
-    reading: bool = False  # a reader thread owns ``sock``
-    out: socket.socket | None = None  # the writer's duplicate of ``sock``
-    outbox: queue.Queue[bytes | None] = field(default_factory=lambda: queue.Queue(256))
-
-    @property
-    def holder(self) -> str:
-        return f"{self.name or 'a client'} ({self.address})"
-
-    def send(self, message: dict[str, Any]) -> None:
-        """Queue ``message`` for the writer; a client whose queue is full does not read
-        what it is sent, and is dropped rather than let it hold up anyone."""
-        if not self.alive:
-            return
-        try:
-            self.outbox.put_nowait(encode_line(message))
-        except queue.Full:
-            LOG.warning("dropped %s: it does not read what the vehicle sends", self.address)
-            self.dropped = True
-            self.close()
-
-    def close(self) -> None:
-        """End the connection once what is queued has gone out (or could not)."""
-        self.alive = False
-        with contextlib.suppress(queue.Full):
-            self.outbox.put_nowait(None)
-        # A full queue: the writer may be stuck in a send; shutting down frees it.
-        if self.outbox.full():
-            with contextlib.suppress(OSError):
-                self.sock.shutdown(socket.SHUT_RDWR)
-
-    def write_loop(self) -> None:
-        # A socket of its own (the same connection): its send timeout is not the
-        # reader's receive timeout.
-        out = self.out if self.out is not None else self.sock
-        out.settimeout(self.send_timeout_s)
-        try:
-            while True:
-                data = self.outbox.get()
-                if data is None:
-                    break
-                out.sendall(data)
-        except OSError:
-            pass  # gone, or too slow to take one message within the send timeout
-        finally:
-            self.alive = False
-            with contextlib.suppress(OSError):
-                out.shutdown(socket.SHUT_RDWR)
-            with contextlib.suppress(OSError):
-                out.close()
-            if not self.reading:  # nobody else holds the connection
-                with contextlib.suppress(OSError):
-                    self.sock.close()
-
-
 class VehicleServer:
     """Serves one runtime (already started in real time) to network clients."""
 
@@ -213,9 +139,9 @@ class VehicleServer:
         self.config = config
         self._truth = truth
         self._place = place
-        self._clients: list[_Client] = []
+        self._clients: list[Client] = []
         self._lock = threading.Lock()
-        self._controller: _Client | None = None  # the lease's holder
+        self._controller: Client | None = None  # the lease's holder
         self._current_id: int | None = None
         # Changes on every start: a client that finds another session knows the vehicle
         # was restarted (and may not know where it stands).
@@ -253,41 +179,13 @@ class VehicleServer:
     # --- connections -------------------------------------------------------------
 
     def _accept_loop(self) -> None:
-        self._sock.settimeout(0.2)
-        starved = False
-        while not self._stop.is_set():
-            try:
-                sock, addr = self._sock.accept()
-            except TimeoutError:
-                continue
-            except OSError as exc:
-                if self._stop.is_set():
-                    return
-                # Out of file descriptors or buffers: wait for some to be freed (the
-                # deadlines close idle connections) and go on accepting.
-                if exc.errno in (errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM):
-                    if not starved:
-                        LOG.error("cannot accept connections: %s; retrying", exc.strerror)
-                    starved = True
-                    time.sleep(ACCEPT_RETRY_S)
-                    continue
-                LOG.error("the listening socket failed: %s", exc)
-                return
-            if starved:
-                LOG.warning("accepting connections again")
-                starved = False
-            try:
-                self._admit(sock, f"{addr[0]}:{addr[1]}")
-            except OSError as exc:  # no descriptor for the writer, or no thread
-                LOG.error("cannot serve a connection from %s: %s", addr[0], exc)
-                with contextlib.suppress(OSError):
-                    sock.close()
+        accept_loop(self._sock, self._stop, self._admit)
 
     def _admit(self, sock: socket.socket, address: str) -> None:
         cfg = self.config
         if cfg.send_buffer_bytes:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, cfg.send_buffer_bytes)
-        client = _Client(
+        client = Client(
             sock,
             address,
             secrets.token_hex(16),
@@ -298,20 +196,7 @@ class VehicleServer:
         with self._lock:
             self._clients = [c for c in self._clients if c.alive]
             full = len(self._clients) >= self.config.max_clients
-            pending = [c for c in self._clients if not c.authenticated]
-            lagging = [
-                c
-                for c in self._clients
-                if c is not self._controller and c.outbox.qsize() >= LAGGING_MESSAGES
-            ]
-            evicted = None
-            if full and pending:
-                # The oldest connection that has not authenticated makes room: a flood of
-                # idle connections cannot keep an operator's e-stop out.
-                evicted = min(pending, key=lambda c: c.connected)
-            elif full and lagging:
-                # Then a client that does not read what it is sent (never the holder).
-                evicted = max(lagging, key=lambda c: c.outbox.qsize())
+            evicted = make_room(self._clients, self._controller) if full else None
             if evicted is not None:
                 self._clients.remove(evicted)
             if not full or evicted is not None:
@@ -341,61 +226,12 @@ class VehicleServer:
             target=self._client_loop, args=(client,), name="client-in", daemon=True
         ).start()
 
-    def _client_loop(self, client: _Client) -> None:
-        buffer = b""
-        line_started = 0.0
-        budget = self.config.max_messages_per_s  # a token bucket of one second
-        last = time.monotonic()
-        client.sock.settimeout(0.25)
+    def _client_loop(self, client: Client) -> None:
+        cfg = self.config
+        limits = Limits(cfg.auth_deadline_s, cfg.line_deadline_s, cfg.max_messages_per_s)
         try:
-            while client.alive and not self._stop.is_set():
-                now = time.monotonic()
-                why = self._overdue(client, bool(buffer), line_started, now)
-                if why is not None:
-                    client.send({"type": "error", "reason": why})
-                    return
-                try:
-                    chunk = client.sock.recv(4096)
-                except TimeoutError:
-                    continue
-                if not chunk:
-                    break
-                if not buffer:
-                    line_started = now
-                buffer += chunk
-                while b"\n" in buffer:
-                    line, buffer = buffer.split(b"\n", 1)
-                    line_started = now
-                    rate = self.config.max_messages_per_s
-                    budget = min(rate, budget + (now - last) * rate) - 1.0
-                    last = now
-                    if budget < 0.0:
-                        client.send(
-                            {
-                                "type": "error",
-                                "reason": f"more than {rate:g} messages a second: closed",
-                            }
-                        )
-                        return
-                    if len(line) > MAX_LINE_BYTES:
-                        client.send({"type": "error", "reason": "message too long"})
-                        return
-                    if not self._handle_line(client, line):
-                        return
-                if len(buffer) > MAX_LINE_BYTES:
-                    client.send(
-                        {
-                            "type": "error",
-                            "reason": f"message longer than {MAX_LINE_BYTES} bytes: refused",
-                        }
-                    )
-                    return
-        except OSError:
-            pass
+            read_lines(client, limits, self._stop, self._handle_line)
         finally:
-            client.close()
-            with contextlib.suppress(OSError):
-                client.sock.close()
             with self._lock:
                 if client in self._clients:
                     self._clients.remove(client)
@@ -403,18 +239,7 @@ class VehicleServer:
                     self.dropped_clients.append(client.address)
             # A holder's lease is left to the watch: it lapses there, stopping a move.
 
-    def _overdue(
-        self, client: _Client, partial: bool, line_started: float, now: float
-    ) -> str | None:
-        """Why the connection is closed for being too slow, or None."""
-        cfg = self.config
-        if not client.authenticated and now - client.connected > cfg.auth_deadline_s:
-            return f"not authenticated within {cfg.auth_deadline_s:g} s: closed"
-        if partial and now - line_started > cfg.line_deadline_s:
-            return f"a message did not end within {cfg.line_deadline_s:g} s: closed"
-        return None
-
-    def _refuse(self, client: _Client, reason: str) -> None:
+    def _refuse(self, client: Client, reason: str) -> None:
         """A malformed message: refused; an unauthenticated client, or one that keeps
         sending them, is closed."""
         client.bad_messages += 1
@@ -428,12 +253,12 @@ class VehicleServer:
         else:
             client.send({"type": "error", "reason": reason})
 
-    def _handle_line(self, client: _Client, line: bytes) -> bool:
+    def _handle_line(self, client: Client, line: bytes) -> bool:
         """Handle one message; False when the connection is to be closed."""
         self._dispatch(client, line)
         return client.alive
 
-    def _dispatch(self, client: _Client, line: bytes) -> None:
+    def _dispatch(self, client: Client, line: bytes) -> None:
         try:
             message = json.loads(line.decode("utf-8"))
         except (UnicodeDecodeError, ValueError):
@@ -480,7 +305,7 @@ class VehicleServer:
             return
         self._refuse(client, f"unknown message type {kind[:40]!r}")
 
-    def _authenticate(self, client: _Client, message: dict[str, Any]) -> None:
+    def _authenticate(self, client: Client, message: dict[str, Any]) -> None:
         if message.get("type") != "auth":
             client.send({"type": "error", "reason": "authenticate first"})
             client.close()
@@ -504,7 +329,7 @@ class VehicleServer:
 
     # --- the lease ------------------------------------------------------------------
 
-    def _lease(self, client: _Client, message: dict[str, Any], kind: str) -> None:
+    def _lease(self, client: Client, message: dict[str, Any], kind: str) -> None:
         cid = message.get("id")
         with self._lock:
             holder = self._controller
@@ -525,12 +350,12 @@ class VehicleServer:
         client.send(reply)
 
     @staticmethod
-    def _held_by(holder: _Client) -> str:
+    def _held_by(holder: Client) -> str:
         return (
             f"{holder.holder} controls the vehicle: only it may command it; e-stop is open to all"
         )
 
-    def _not_holder(self, client: _Client) -> str | None:
+    def _not_holder(self, client: Client) -> str | None:
         """Why ``client`` may not command the vehicle, or None when it holds control."""
         holder = self._controller
         if holder is client:
@@ -545,13 +370,13 @@ class VehicleServer:
         holder = self._controller
         return None if holder is None else holder.holder
 
-    def _estop(self, client: _Client, message: dict[str, Any]) -> None:
+    def _estop(self, client: Client, message: dict[str, Any]) -> None:
         """From anyone, at any time; the answer carries the pose at the moment of the stop."""
         ticket = self.runtime.submit(EStop())
         ticket.wait(1.0)
         client.send({"type": "accepted", "id": message.get("id"), "status": self._status_message()})
 
-    def _command(self, client: _Client, message: dict[str, Any], kind: str) -> None:
+    def _command(self, client: Client, message: dict[str, Any], kind: str) -> None:
         cid = message.get("id")
         try:
             command = Reset() if kind == "reset" else decode_command(message.get("command"))
@@ -573,7 +398,7 @@ class VehicleServer:
             return
         client.send({"type": "accepted", "id": cid})
 
-    def _sim_place(self, client: _Client, message: dict[str, Any]) -> None:
+    def _sim_place(self, client: Client, message: dict[str, Any]) -> None:
         """Simulator only: put the simulated vehicle at a site pose, at rest, legs up."""
         cid = message.get("id")
         status = self.runtime.status
