@@ -132,7 +132,7 @@ def _started(plan: Path, out: Path) -> subprocess.Popen[bytes]:
 
 @pytest.mark.parametrize("signals", [[signal.SIGTERM], [signal.SIGTERM, signal.SIGINT]])
 def test_sigterm_stops_like_ctrl_c_and_a_second_signal_leaves_the_files_whole(tmp_path, signals):
-    plan = ROOT / "plans" / "hall-drilling.yaml"
+    plan = ROOT / "plans" / "checked" / "tight-room-door.yaml"
     out = tmp_path / "r"
     proc = _started(plan, out)
     for sig in signals:
