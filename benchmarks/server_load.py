@@ -47,30 +47,28 @@ def flood_unauthenticated(port: int, stop: threading.Event) -> None:
             pass
 
 
-def flood_garbage(port: int, stop: threading.Event) -> None:
-    """Authenticate, then send malformed lines until closed; reconnect."""
+def _flood_authenticated(port: int, stop: threading.Event, line: bytes) -> None:
+    """Authenticate, then send ``line`` as fast as the socket takes it until closed;
+    reconnect."""
     while not stop.is_set():
         try:
             with _connect(port) as s:
                 s.recv(4096)
                 s.sendall(b'{"type": "auth"}\n')
                 while not stop.is_set():
-                    s.sendall(b'{"type": 5}\n' * 32)
+                    s.sendall(line * 32)
         except OSError:
             pass
+
+
+def flood_garbage(port: int, stop: threading.Event) -> None:
+    """Malformed lines (each refused; ten close the connection)."""
+    _flood_authenticated(port, stop, b'{"type": 5}\n')
 
 
 def flood_status(port: int, stop: threading.Event) -> None:
-    """Authenticate, then ask for the status as fast as the socket takes it; reconnect."""
-    while not stop.is_set():
-        try:
-            with _connect(port) as s:
-                s.recv(4096)
-                s.sendall(b'{"type": "auth"}\n')
-                while not stop.is_set():
-                    s.sendall(b'{"type": "status"}\n' * 32)
-        except OSError:
-            pass
+    """Status requests (beyond 50 a second the connection is closed)."""
+    _flood_authenticated(port, stop, b'{"type": "status"}\n')
 
 
 def slow_reader(port: int, stop: threading.Event) -> None:

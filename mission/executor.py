@@ -19,11 +19,9 @@ from __future__ import annotations
 
 import contextlib
 import math
-import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
-from pathlib import Path
 from typing import Any, Literal
 
 from mission.links import Capabilities, LinkStatus, Outcome, VehicleLink
@@ -39,7 +37,7 @@ from mission.plan.compile import (
 )
 from mission.plan.model import Plan
 from mission.robot import RobotLink, SightingFailed, WorkOrder
-from mission.runfiles import Checkpoint, RunDir, is_disk_full
+from mission.runfiles import Checkpoint, RunDir, free_bytes, is_disk_full
 from vehicle import LegsUp, Line, Turn
 from vehicle.commands import Command, Fix
 from vehicle.legs import LegPosition
@@ -331,15 +329,6 @@ def vehicle_refusal(link: VehicleLink, steps: list[Step], checkpoint: Checkpoint
     return None
 
 
-def free_bytes_at(path: Path) -> int:
-    """Free bytes on the disk of ``path`` (the reserve itself when it cannot be told:
-    then the writes will tell)."""
-    try:
-        return shutil.disk_usage(path).free
-    except OSError:
-        return DISK_RESERVE_BYTES
-
-
 @dataclass
 class Executor:
     """Carries out the compiled steps of a plan."""
@@ -446,8 +435,8 @@ class Executor:
                 return self._interrupted(
                     index, results, started_s, f"by the operator before step {index}"
                 )
-            free = self.free_bytes() if self.free_bytes else free_bytes_at(self.run.path)
-            if free < DISK_RESERVE_BYTES:
+            free = self.free_bytes() if self.free_bytes else free_bytes(self.run.path)
+            if free is not None and free < DISK_RESERVE_BYTES:
                 # Stop while there is room for the checkpoint: a step carried out but
                 # not recorded would be repeated by the resume.
                 return self._disk_full(

@@ -20,7 +20,6 @@ row ids and some orderings differ from process to process) and are not promised.
 from __future__ import annotations
 
 import math
-import shutil
 import threading
 import uuid
 from datetime import timedelta
@@ -36,7 +35,7 @@ from mission.links import StepSample, VehicleLink
 from mission.plan.check import CheckResult, ThingKind
 from mission.plan.geometry import footprints
 from mission.plan.model import Plan
-from mission.runfiles import RecordingError
+from mission.runfiles import RecordingError, free_bytes
 
 __all__ = ["ENTITY_PATHS", "Recorder", "blueprint", "open_recorder"]
 
@@ -201,8 +200,8 @@ class Recorder:
         """Start the file sink; :class:`RecordingError` when the disk has no room for
         a recording or the sink cannot start (the SDK may block for good on a disk
         that fills as it opens the file, so it gets a bounded time)."""
-        free = _free_bytes(path)
-        if free < MIN_FREE_TO_RECORD_BYTES:
+        free = free_bytes(path.parent)
+        if free is not None and free < MIN_FREE_TO_RECORD_BYTES:
             raise RecordingError(
                 f"{path.name}: only {free / 1e6:.0f} MB free on its disk, not recording"
             )
@@ -467,18 +466,12 @@ class Recorder:
         if self._memory is not None:
             return self._memory.drain_as_bytes()
         self.rec.disconnect()  # finishes the file sink (its footer)
-        if self.path is not None and _free_bytes(self.path) < 1_000_000:
+        free = None if self.path is None else free_bytes(self.path.parent)
+        if self.path is not None and free is not None and free < 1_000_000:
             raise RecordingError(
                 f"{self.path.name}: the disk is full, the recording may be cut short"
             )
         return None
-
-
-def _free_bytes(path: Path) -> int:
-    try:
-        return shutil.disk_usage(path.parent).free
-    except OSError:
-        return 1 << 40  # unknown: assume room
 
 
 def _event_text(record: dict[str, Any]) -> str:

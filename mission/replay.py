@@ -94,15 +94,13 @@ def readable(path: Path, scratch: Path) -> Path:
         capture_output=True,
         env={**os.environ, "RERUN_ANALYTICS": "0"},
     )
-    if probe.returncode < 0 or probe.returncode > 1:
+    if probe.returncode == 0:
+        return path
+    if probe.returncode != 1:
         raise ReplayError(
             f"{path} is damaged: the recording reader crashed on it (exit {probe.returncode})"
         )
-    try:
-        RrdReader(path).stream().to_chunks()
-        return path
-    except Exception as exc:
-        problem = exc
+    problem = probe.stderr.decode(errors="replace").strip().splitlines()[-1:] or ["unreadable"]
     copy = scratch / path.name
     done = subprocess.run(
         [viewer(), "rrd", "filter", "--continue-on-error", str(path), "-o", str(copy)],
@@ -114,7 +112,7 @@ def readable(path: Path, scratch: Path) -> Path:
             raise RuntimeError(done.stderr.decode(errors="replace")[-200:])
         RrdReader(copy).stream().to_chunks()
     except Exception:
-        raise ReplayError(f"{path} cannot be read as a recording: {problem}") from None
+        raise ReplayError(f"{path} cannot be read as a recording: {problem[0]}") from None
     warnings.warn(
         f"{path} ends in a half-written frame (the run did not end cleanly); "
         "reading what is complete",
@@ -130,7 +128,8 @@ warnings.filterwarnings("ignore")
 from rerun.chunk import RrdReader
 try:
     RrdReader(sys.argv[1]).stream().to_chunks()
-except Exception:
+except Exception as exc:
+    print(exc, file=sys.stderr)
     sys.exit(1)
 """
 MAX_STEP_GAP_S = 5.0  # the control loop logs every 50 ms step; a longer gap is a hole

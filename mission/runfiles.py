@@ -14,6 +14,7 @@ import json
 import math
 import os
 import re
+import shutil
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
@@ -32,6 +33,7 @@ __all__ = [
     "RunDirError",
     "RunMeta",
     "append_record",
+    "free_bytes",
     "is_disk_full",
     "plan_hash",
     "read_log",
@@ -49,6 +51,15 @@ NO_SPACE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG})
 def is_disk_full(exc: BaseException) -> bool:
     """True for an OSError that says there is no room to write."""
     return isinstance(exc, OSError) and exc.errno in NO_SPACE_ERRNOS
+
+
+def free_bytes(folder: Path) -> int | None:
+    """Free bytes on the disk of ``folder``; None when it cannot be told (then the
+    writes themselves will tell)."""
+    try:
+        return shutil.disk_usage(folder).free
+    except OSError:
+        return None
 
 
 def plan_hash(path: Path) -> str:

@@ -281,6 +281,11 @@ def read_text(path: Path) -> str:
     return text
 
 
+def _refused_at(mark: _Position | None, message: str) -> Finding:
+    line, column = (mark.line + 1, mark.column + 1) if mark else (1, 1)
+    return Finding("error", line, column, "", message)
+
+
 def parse_yaml(text: str) -> tuple[Node | None, list[Finding]]:
     """Compose ``text`` into located nodes; YAML errors become findings."""
     findings: list[Finding] = []
@@ -292,27 +297,11 @@ def parse_yaml(text: str) -> tuple[Node | None, list[Finding]]:
     try:
         root = _compose(text)
     except _TooDeep as exc:
-        line, column = (exc.mark.line + 1, exc.mark.column + 1) if exc.mark else (1, 1)
-        return None, [
-            Finding(
-                "error",
-                line,
-                column,
-                "",
-                f"lists and mappings nested more than {MAX_DEPTH} deep: a plan needs a few levels",
-            )
-        ]
+        deep = f"lists and mappings nested more than {MAX_DEPTH} deep: a plan needs a few levels"
+        return None, [_refused_at(exc.mark, deep)]
     except _AliasRefused as exc:
-        line, column = (exc.mark.line + 1, exc.mark.column + 1) if exc.mark else (1, 1)
-        return None, [
-            Finding(
-                "error",
-                line,
-                column,
-                "",
-                f"{exc} refused: a plan may not use anchors or aliases; write each value out",
-            )
-        ]
+        alias = f"{exc} refused: a plan may not use anchors or aliases; write each value out"
+        return None, [_refused_at(exc.mark, alias)]
     except yaml.reader.ReaderError as exc:
         before = text[: exc.position]
         line = before.count("\n") + 1

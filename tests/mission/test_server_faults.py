@@ -6,17 +6,11 @@ import logging
 import socket
 import time
 
-import numpy as np
 import pytest
 
 from mission.tcp_link import TcpLink
-from tests.mission.test_tcp_link import SECRET, Raw
-from vehicle import Controller, Line
-from vehicle.pose import Pose
-from vehicle.runtime import MonotonicClock, Runtime
-from vehicle.server import ServerConfig, VehicleServer
-from vehicle.sim.model import PhysicalVehicle
-from vehicle.sim.profile import paper_profile
+from tests.mission.test_tcp_link import SECRET, Raw, simulated_server
+from vehicle import Line
 
 HUGE = "9" * 400  # an integer far beyond a float's range
 
@@ -27,22 +21,7 @@ def serve():
     made = []
 
     def start(**settings):
-        vehicle = PhysicalVehicle(
-            paper_profile(), np.random.default_rng(2), slack_engagement=(1, 1)
-        )
-        runtime = Runtime(
-            Controller(),
-            vehicle,
-            clock=MonotonicClock(20.0),
-            advance=vehicle.advance,
-            periods=vehicle.periods(),
-        )
-        server = VehicleServer(
-            runtime,
-            ServerConfig(port=0, heartbeat_timeout_s=0.5, **settings),
-            truth=lambda: vehicle.truth,
-            place=lambda x, y, h: vehicle.place(Pose(x, y, h), legs_down=False),
-        )
+        server, runtime, vehicle = simulated_server(**settings)
         made.append((server, runtime))
         return server, runtime, vehicle
 
@@ -74,6 +53,16 @@ def closed(client: Raw) -> bool:
             return True
         if msg is None:
             return True
+
+
+def sleeper(port: int) -> socket.socket:
+    """A client that authenticates, subscribes to the telemetry and reads nothing more
+    (a 4 kB receive buffer, so that the server's sends back up soon)."""
+    s = socket.socket()
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    s.connect(("127.0.0.1", port))
+    s.sendall(b'{"type": "auth"}\n{"type": "subscribe", "telemetry": true}\n')
+    return s
 
 
 @pytest.mark.parametrize(
@@ -183,13 +172,7 @@ def test_a_client_that_does_not_authenticate_in_time_is_closed(serve):
 
 def test_clients_that_do_not_read_are_dropped_and_the_others_still_served(serve):
     server, _runtime, _ = running(serve, send_queue_messages=8, send_buffer_bytes=4096)
-    sleepers = []
-    for _ in range(4):
-        s = socket.socket()
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-        s.connect(("127.0.0.1", server.port))
-        s.sendall(b'{"type": "auth"}\n{"type": "subscribe", "telemetry": true}\n')
-        sleepers.append(s)  # and never read
+    sleepers = [sleeper(server.port) for _ in range(4)]
     observer = Raw(server.port)
     assert observer.auth()["type"] == "auth_ok"
     observer.sock.settimeout(30)
@@ -244,13 +227,10 @@ def test_a_full_server_makes_room_by_dropping_a_client_that_does_not_read(serve)
     readers = [Raw(server.port) for _ in range(2)]
     for r in readers:
         assert r.auth()["type"] == "auth_ok"
-    sleeper = socket.socket()
-    sleeper.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-    sleeper.connect(("127.0.0.1", server.port))
-    sleeper.sendall(b'{"type": "auth"}\n{"type": "subscribe", "telemetry": true}\n')
+    behind = sleeper(server.port)
     heard = b""
     while b"auth_ok" not in heard:
-        heard += sleeper.recv(4096)  # then it reads no more
+        heard += behind.recv(4096)  # then it reads no more
     # Full of clients that read: a new one is told so, in words the link passes on.
     with pytest.raises(ConnectionError, match="the server has 3 clients already"):
         TcpLink.connect("127.0.0.1", server.port)
@@ -268,7 +248,7 @@ def test_a_full_server_makes_room_by_dropping_a_client_that_does_not_read(serve)
         assert link.status() is not None
     finally:
         link.close()
-        sleeper.close()
+        behind.close()
 
 
 def test_a_crowd_of_unauthenticated_flooders_does_not_stop_a_moving_vehicle(serve):
@@ -325,13 +305,7 @@ def test_the_lease_lapses_while_clients_that_do_not_read_hold_their_sends(serve)
     # Their writers stay blocked for up to 30 s: had the heartbeat watch to wait for
     # any send, the lapse would come only after them.
     server, _, _ = running(serve, send_buffer_bytes=4096, client_send_timeout_s=30.0)
-    sleepers = []
-    for _ in range(4):
-        s = socket.socket()
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-        s.connect(("127.0.0.1", server.port))
-        s.sendall(b'{"type": "auth"}\n{"type": "subscribe", "telemetry": true}\n')
-        sleepers.append(s)
+    sleepers = [sleeper(server.port) for _ in range(4)]
     observer = Raw(server.port)
     assert observer.auth()["type"] == "auth_ok"
     for _ in range(5000):

@@ -26,9 +26,9 @@ from vehicle.status import State
 SECRET = b"correct horse battery staple"
 
 
-@pytest.fixture
-def served(request):
-    secret = getattr(request, "param", None)
+def simulated_server(**settings):
+    """A server (not started) of a simulated paper vehicle at 20x real time, with the
+    given ServerConfig settings and a 0.5 s heartbeat."""
     vehicle = PhysicalVehicle(paper_profile(), np.random.default_rng(2), slack_engagement=(1, 1))
     runtime = Runtime(
         Controller(),
@@ -39,10 +39,16 @@ def served(request):
     )
     server = VehicleServer(
         runtime,
-        ServerConfig(port=0, secret=secret, heartbeat_timeout_s=0.5),
+        ServerConfig(port=0, heartbeat_timeout_s=0.5, **settings),
         truth=lambda: vehicle.truth,
         place=lambda x, y, h: vehicle.place(Pose(x, y, h), legs_down=False),
     )
+    return server, runtime, vehicle
+
+
+@pytest.fixture
+def served(request):
+    server, runtime, vehicle = simulated_server(secret=getattr(request, "param", None))
     runtime.start()
     server.start()
     deadline = time.monotonic() + 2
