@@ -14,7 +14,7 @@ from typing import Protocol, runtime_checkable
 
 from vehicle.fusion import Measurement
 
-__all__ = ["VALVE_LIMIT_VOLTS", "Outputs", "Readings", "VehicleIO"]
+__all__ = ["VALVE_LIMIT_VOLTS", "Outputs", "Readings", "ResettableIO", "VehicleIO"]
 
 VALVE_LIMIT_VOLTS = 5.0  # the valve input is limited to ±5 V (paper, Fig. 1)
 
@@ -87,4 +87,17 @@ class VehicleIO(Protocol):
         The paper wished this were an interrupt; a separate, cheap read lets the
         emergency task poll it without touching the navigator's sensor reads.
         """
+        ...
+
+
+@runtime_checkable
+class ResettableIO(Protocol):
+    """A driver with an error state of its own, which only an explicit reset leaves
+    (the operator's reset of the vehicle resets the driver first)."""
+
+    @property
+    def in_error(self) -> bool: ...
+
+    def reset(self) -> str | None:
+        """Leave the error state; the reason when it cannot (yet)."""
         ...

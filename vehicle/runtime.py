@@ -35,9 +35,9 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from vehicle.commands import Command, EStop
+from vehicle.commands import Command, EStop, Reset
 from vehicle.controller import Controller
-from vehicle.io import Outputs, VehicleIO
+from vehicle.io import Outputs, ResettableIO, VehicleIO
 from vehicle.status import CommandRefused, Event, EventKind, State, Status
 
 __all__ = [
@@ -161,6 +161,7 @@ class Runtime:
         self.watchdog_s = watchdog_s
         self._gate = _OutputGate(io)
         self._inbox: queue.SimpleQueue[Ticket] = queue.SimpleQueue()
+        self._deferred: list[Ticket] = []  # resets waiting for the driver's next reading
         self.outbox: queue.SimpleQueue[RuntimeMessage] = queue.SimpleQueue()
         self.overruns = 0
         self.ticks = 0
@@ -245,11 +246,23 @@ class Runtime:
     def _navigator_step(self, now_s: float, dt_s: float) -> None:
         if self.step_hook is not None:
             self.step_hook()
+        tickets, self._deferred = self._deferred, []
         while True:
             try:
-                ticket = self._inbox.get_nowait()
+                tickets.append(self._inbox.get_nowait())
             except queue.Empty:
                 break
+        for ticket in tickets:
+            io = self.io
+            if isinstance(ticket.command, Reset) and isinstance(io, ResettableIO) and io.in_error:
+                # The driver first; the controller judges the reset by a reading taken
+                # after it, so the ticket waits one tick.
+                ticket.refused = io.reset()
+                if ticket.refused is None:
+                    self._deferred.append(ticket)
+                else:
+                    ticket.done.set()
+                continue
             try:
                 self.controller.submit(ticket.command)
             except CommandRefused as exc:

@@ -9,22 +9,23 @@ import threading
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
+import can
 import typer
 
 from mission.cli.common import err as _err
-from mission.cli.common import fail
+from mission.cli.common import fail, say
 from mission.cli.common import out as _out
+from mission.hardware import ServedIO, open_served_io, probe_lines, probe_vehicle
 from mission.links import LinkStatus
+from mission.plan.findings import PlanFileError
 from mission.tcp_link import ControlRefused, TcpLink, parse_address
+from mission.vehicle_config import load_vehicle_config
 from vehicle import Controller
 from vehicle.commands import Command, LegsDown, LegsUp, Line, SetPose, Turn
+from vehicle.drivers.canopen import CanopenConfig, ConfigureRefused
 from vehicle.pose import Pose
 from vehicle.runtime import MonotonicClock, Runtime
 from vehicle.server import ServerConfig, VehicleServer, is_loopback
-from vehicle.sim.experiments import child_seed
-from vehicle.sim.model import PhysicalVehicle
-from vehicle.sim.profile import paper_profile
 
 app = typer.Typer(
     help="The vehicle: serve its controller core, and hand controls.", no_args_is_help=True
@@ -49,16 +50,79 @@ def _secret(path: Path | None) -> bytes | None:
     return data
 
 
+IO_KINDS = ("sim", "canopen", "canopen-sim")
+IoOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--io",
+        help="The vehicle's I/O: 'sim' (the simulated vehicle in this process), 'canopen' "
+        "(the real vehicle's CANopen bus, --config), 'canopen-sim' (the same driver against "
+        "simulated CANopen devices on a virtual bus).",
+        show_default=False,
+    ),
+]
+ConfigOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--config", help="The vehicle configuration (docs/hardware.md).", show_default=False
+    ),
+]
+CanLogOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--can-log",
+        help="Record the bus traffic to this file (python-can's formats by extension: "
+        ".asc, .blf, .log, .csv, .trc); put it in the run directory.",
+        show_default=False,
+    ),
+]
+
+
+def _vehicle_config(path: Path | None, io: str) -> CanopenConfig:
+    """The ``--config`` file, or exit 2 with every problem at its line."""
+    if path is None:
+        raise fail(f"--io {io} needs --config VEHICLE.yaml (config/canopen-sim.yaml to try it)")
+    try:
+        loaded = load_vehicle_config(path)
+    except PlanFileError as exc:
+        raise fail(str(exc)) from None
+    for finding in loaded.findings:
+        say(finding.format(str(path)))
+    if loaded.config is None:
+        raise fail(f"{path} is not a usable vehicle configuration: fix the errors above")
+    return loaded.config
+
+
+def _can_log(path: Path | None) -> can.Listener | None:
+    if path is None:
+        return None
+    try:
+        return can.Logger(str(path))
+    except (OSError, ValueError) as exc:
+        raise fail(f"cannot write the CAN log {path}: {exc}") from None
+
+
+def _io_kind(io: str | None, sim: bool) -> str:
+    kind = io or ("sim" if sim else None)
+    if kind is None:
+        raise fail("give --io canopen --config VEHICLE.yaml for the vehicle, or --io sim")
+    if kind not in IO_KINDS:
+        raise fail(f"--io must be one of {', '.join(IO_KINDS)}, not {kind!r}")
+    if sim and kind != "sim":
+        raise fail(f"--sim and --io {kind} contradict each other: give one")
+    return kind
+
+
 @app.command("serve")
 def serve(
-    sim: Annotated[
-        bool,
-        typer.Option("--sim", help="Drive the simulated vehicle (no hardware driver exists yet)."),
-    ] = False,
+    io: IoOpt = None,
+    sim: Annotated[bool, typer.Option("--sim", help="The same as --io sim.")] = False,
+    config_file: ConfigOpt = None,
+    can_log: CanLogOpt = None,
     bind: Annotated[str, typer.Option(help="Address to listen on.")] = "127.0.0.1",
     port: Annotated[int, typer.Option(min=0, max=65535, help="TCP port (0: any free one).")] = 7400,
     speedup: Annotated[
-        float, typer.Option(help="Run this many times faster than real time.")
+        float, typer.Option(help="Run this many times faster than real time (simulation).")
     ] = 1.0,
     seed: Annotated[int, typer.Option(min=0, help="Seed of the simulated vehicle.")] = 1,
     controller_name: Annotated[
@@ -81,7 +145,8 @@ def serve(
         str | None,
         typer.Option(
             "--unit",
-            help="The vehicle's unit id, announced to clients (default: sim-SEED).",
+            help="The vehicle's unit id, announced to clients (default: sim-SEED, or the "
+            "configuration's file name).",
             show_default=False,
         ),
     ] = None,
@@ -90,34 +155,34 @@ def serve(
     from mission.cli.common import read_calibration as load_calibration
     from mission.vehicles import CONTROLLERS, controller_params
 
+    kind = _io_kind(io, sim)
     if controller_name not in CONTROLLERS:
         raise fail(f"--controller must be 'paper' or 'improved', not {controller_name!r}")
     params = controller_params(controller_name, load_calibration(calibration))
-    if not sim:
-        raise fail("only the simulated vehicle exists so far: give --sim")
     if not (math.isfinite(speedup) and 0 < speedup <= 100):
         raise fail(f"--speedup must be between 0 and 100, got {speedup}")
-    root = np.random.SeedSequence(seed)
-    unit = paper_profile().sample_unit(np.random.default_rng(child_seed(root, 0)))
-    vehicle = PhysicalVehicle(unit, np.random.default_rng(child_seed(root, 1)))
+    if kind == "canopen" and speedup != 1.0:
+        raise fail("--speedup is for simulation: the real vehicle runs in real time")
+    if kind == "sim" and (config_file is not None or can_log is not None):
+        raise fail("--config and --can-log are for --io canopen and --io canopen-sim")
+    cfg = _vehicle_config(config_file, kind) if kind != "sim" else None
+    served = _open_io(kind, cfg, seed, speedup, _can_log(can_log))
     controller = Controller(params)
     runtime = Runtime(
         controller,
-        vehicle,
+        served.io,
         clock=MonotonicClock(speedup),
-        advance=vehicle.advance,
-        periods=vehicle.periods(),
+        advance=served.advance,
+        periods=served.periods,
     )
-
-    def place(x_m: float, y_m: float, heading_rad: float) -> None:
-        vehicle.place(Pose(x_m, y_m, heading_rad), legs_down=False)
-
+    default_unit = f"sim-{seed}" if kind != "canopen" else (config_file or Path("vehicle")).stem
     try:
         config = ServerConfig(
-            bind=bind, port=port, secret=_secret(secret_file), unit=unit_id or f"sim-{seed}"
+            bind=bind, port=port, secret=_secret(secret_file), unit=unit_id or default_unit
         )
-        server = VehicleServer(runtime, config, truth=lambda: vehicle.truth, place=place)
+        server = VehicleServer(runtime, config, truth=served.truth, place=served.place)
     except (ValueError, OSError) as exc:
+        served.close()
         raise fail(f"cannot serve on {bind}:{port}: {exc}") from None
     if not is_loopback(bind):
         _err.print(
@@ -131,7 +196,7 @@ def serve(
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
     _err.print(
-        f"serving the simulated vehicle {config.unit} ({controller_name} controller) on "
+        f"serving {served.label} {config.unit} ({controller_name} controller) on "
         f"{bind}:{server.port} ({speedup:g}x real time), session {server.session}; its pose "
         "is not known until set (trackpilot vehicle set-pose, or a run's start); Ctrl-C to stop",
         markup=False,
@@ -144,7 +209,43 @@ def serve(
     finally:
         server.close()
         runtime.stop()
+        served.close()
         _err.print(f"stopped: {runtime.ticks} ticks, {runtime.overruns} overruns")
+
+
+def _open_io(
+    kind: str, cfg: CanopenConfig | None, seed: int, speedup: float, log: can.Listener | None
+) -> ServedIO:
+    """The I/O the runtime drives, configured and active; exit 1 when the devices refuse."""
+    try:
+        return open_served_io(kind, cfg, seed, log)
+    except ConfigureRefused as exc:
+        for problem in exc.problems:
+            say(f"  {problem}")
+        raise fail(
+            "the CANopen devices refused their set-up (above); nothing was started", 1
+        ) from None
+
+
+@app.command("probe")
+def probe_command(
+    config_file: ConfigOpt = None,
+    io: Annotated[
+        str, typer.Option("--io", help="'canopen' (the real bus) or 'canopen-sim'.")
+    ] = "canopen",
+    can_log: CanLogOpt = None,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the simulated vehicle.")] = 1,
+) -> None:
+    """The commissioning check: nodes, device types, identities, safe state as read back,
+    one reading of every signal, and a verdict. Nothing moves."""
+    if io not in ("canopen", "canopen-sim"):
+        raise fail(f"--io must be 'canopen' or 'canopen-sim', not {io!r}")
+    cfg = _vehicle_config(config_file, io)
+    result = probe_vehicle(io, cfg, seed, _can_log(can_log))
+    for line in probe_lines(cfg, result):
+        _out.print(line, markup=False, highlight=False)
+    if not result.ready:
+        raise typer.Exit(1)
 
 
 def _connect(vehicle: str, secret_file: Path | None, *, control: str | None = None) -> TcpLink:

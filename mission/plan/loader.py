@@ -35,7 +35,7 @@ from mission.plan.model import (
 from mission.plan.source import Node, NodeMap, NodeScalar, NodeSeq, parse_yaml, read_text
 from vehicle.pose import Pose
 
-__all__ = ["LoadResult", "load_plan", "parse_plan"]
+__all__ = ["Invalid", "LoadResult", "Reader", "Tries", "load_plan", "parse_plan", "sorted_findings"]
 
 FORMAT_VERSION = 1
 MAX_COORDINATE_M = 10_000.0  # a building site, not a continent
@@ -718,3 +718,11 @@ def load_plan(path: Path) -> LoadResult:
 
 def _sorted(findings: list[Finding]) -> list[Finding]:
     return sorted(findings, key=lambda f: (f.line, f.column))
+
+
+# The located-YAML reading, shared with the other files read like plans (the vehicle
+# configuration): every problem at its line and column, all of them in one pass.
+Reader = _Reader
+Invalid = _Invalid
+Tries = _Tries
+sorted_findings = _sorted

@@ -246,21 +246,22 @@ def _kind_of(mode: int) -> str:
     return "not a regular file"
 
 
-def read_text(path: Path) -> str:
-    """The plan file's text, or :class:`PlanFileError` with a one-line reason."""
+def read_text(path: Path, *, what: str = "plan", empty_hint: str | None = None) -> str:
+    """The ``what`` file's text (a plan by default), or :class:`PlanFileError` with a
+    one-line reason."""
     if not path.exists():
         raise PlanFileError(f"{path}: no such file")
     if path.is_dir():
-        raise PlanFileError(f"{path}: is a directory, not a plan file")
+        raise PlanFileError(f"{path}: is a directory, not a {what} file")
     try:
         info = path.stat()
         if not stat.S_ISREG(info.st_mode):
             # Reading a pipe waits for a writer; a device may never end.
-            raise PlanFileError(f"{path}: is {_kind_of(info.st_mode)}, not a plan file")
+            raise PlanFileError(f"{path}: is {_kind_of(info.st_mode)}, not a {what} file")
         size = info.st_size
         if size > MAX_PLAN_BYTES:
             raise PlanFileError(
-                f"{path}: {size} bytes is more than a plan may be ({MAX_PLAN_BYTES} bytes)"
+                f"{path}: {size} bytes is more than a {what} file may be ({MAX_PLAN_BYTES} bytes)"
             )
         data = path.read_bytes()
     except OSError as exc:
@@ -272,11 +273,13 @@ def read_text(path: Path) -> str:
     except UnicodeDecodeError as exc:
         line = data[: exc.start].count(b"\n") + 1
         raise PlanFileError(
-            f"{path}:{line}: not UTF-8 text (byte 0x{data[exc.start]:02x}); save the plan as UTF-8"
+            f"{path}:{line}: not UTF-8 text (byte 0x{data[exc.start]:02x}); save the {what} "
+            "file as UTF-8"
         ) from None
     if not text.strip():
         raise PlanFileError(
-            f"{path}: is empty; a plan needs at least 'plan', 'name', 'site', 'start' and 'route'"
+            f"{path}: is empty; "
+            + (empty_hint or "a plan needs at least 'plan', 'name', 'site', 'start' and 'route'")
         )
     return text
 

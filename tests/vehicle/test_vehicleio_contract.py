@@ -18,6 +18,8 @@ from vehicle.sim.ideal import IdealVehicle, ideal_params
 from vehicle.sim.model import PhysicalVehicle
 from vehicle.sim.profile import paper_profile
 
+from .canopen_helpers import can_vehicle
+
 COUNTS_PER_TURN = 4096  # the paper's 12-bit absolute encoders
 GYRO_RANGE_VOLTS = 2.5
 VALVE_LIMIT_VOLTS = 5.0
@@ -32,6 +34,8 @@ class Harness:
     advance: Callable[[float], None]  # let time pass on the implementation's clock
     set_estop_closed: Callable[[bool], None]  # the hardwired circuit, opened or closed
     valve_volts: Callable[[], tuple[float, float]]  # what reaches the valves now
+    kind: str = ""
+    close: Callable[[], None] = lambda: None
 
 
 def _ideal() -> Harness:
@@ -52,12 +56,33 @@ def _physical() -> Harness:
     return Harness(v, v.advance, set_estop, lambda: (v.outputs.left_volts, v.outputs.right_volts))
 
 
-IMPLEMENTATIONS = {"ideal": _ideal, "physical": _physical}
+def _canopen() -> Harness:
+    """The CANopen driver over simulated devices around the physical model."""
+    v = PhysicalVehicle(paper_profile(), np.random.default_rng(7))
+    can = can_vehicle(v)
+    # The driver writes only safe outputs until a reading has shown the circuit closed
+    # (the controller core always reads once at power-up).
+    can.read()
+
+    def set_estop(closed: bool) -> None:
+        v.estop_closed = closed
+
+    def valve_volts() -> tuple[float, float]:
+        can.read()  # a SYNC after the write: the module has acted on it by its answer
+        return (can.outputs.left_volts, can.outputs.right_volts)
+
+    return Harness(can, can.advance, set_estop, valve_volts, close=can.close)
+
+
+IMPLEMENTATIONS = {"ideal": _ideal, "physical": _physical, "canopen": _canopen}
 
 
 @pytest.fixture(params=sorted(IMPLEMENTATIONS))
-def h(request: pytest.FixtureRequest) -> Harness:
-    return IMPLEMENTATIONS[request.param]()
+def h(request: pytest.FixtureRequest) -> Iterator[Harness]:
+    harness = IMPLEMENTATIONS[request.param]()
+    harness.kind = request.param
+    yield harness
+    harness.close()
 
 
 def _drive(h: Harness, outputs: Outputs, seconds: float) -> Iterator[Readings]:
@@ -99,18 +124,18 @@ def test_outputs_are_clamped_to_the_valve_range(h):
         h.io.write(_volts(asked, asked))
         assert h.valve_volts() == (limit, limit)
     h.io.write(_volts(3.2, -1.4))
-    assert h.valve_volts() == (3.2, -1.4)  # within range: as written
+    # Within range: as written (a driver's counts resolve well under 1 mV).
+    assert h.valve_volts() == pytest.approx((3.2, -1.4), abs=1e-3)
     # Driving at 12 V asked is no faster than at the 5 V limit.
-    fast = _fresh_like(h)
-    at_limit = _fresh_like(h)
-    a = [r.left_counts for r in _drive(fast, _volts(12.0, 12.0), 1.0)]
-    b = [r.left_counts for r in _drive(at_limit, _volts(5.0, 5.0), 1.0)]
+    fast = IMPLEMENTATIONS[h.kind]()
+    at_limit = IMPLEMENTATIONS[h.kind]()
+    try:
+        a = [r.left_counts for r in _drive(fast, _volts(12.0, 12.0), 1.0)]
+        b = [r.left_counts for r in _drive(at_limit, _volts(5.0, 5.0), 1.0)]
+    finally:
+        fast.close()
+        at_limit.close()
     assert a == b
-
-
-def _fresh_like(h: Harness) -> Harness:
-    kind = "ideal" if isinstance(h.io, IdealVehicle) else "physical"
-    return IMPLEMENTATIONS[kind]()
 
 
 def test_leg_switches_are_consistent(h):
