@@ -128,13 +128,16 @@ class _Network(canopen.Network):
 
 
 class _Logged(can.Listener):
-    """The configure phase's notifier also feeds the CAN log."""
+    """The CAN log, fed from two threads while configure runs (the notifier's frames
+    received, the caller's frames sent): python-can's writers are not thread-safe."""
 
     def __init__(self, log: can.Listener) -> None:
         self._log = log
+        self._lock = threading.Lock()
 
     def on_message_received(self, msg: can.Message) -> None:
-        self._log.on_message_received(msg)
+        with self._lock:
+            self._log.on_message_received(msg)
 
 
 class _NodeSetup:
@@ -351,7 +354,7 @@ class CanopenVehicleIO(_NodeSetup):
         self.config = config
         self._clock = clock
         self._bus_factory = bus_factory
-        self._log = can_log
+        self._log = None if can_log is None else _Logged(can_log)
         self.state = DriverState.UNCONFIGURED
         self.error: str | None = None  # why it is in error
         self.reports: list[NodeReport] = []
@@ -393,7 +396,7 @@ class CanopenVehicleIO(_NodeSetup):
         network = self._network = _Network(self._bus, self._log)
         listeners: list[can.Listener] = list(network.listeners)
         if self._log is not None:
-            listeners.append(_Logged(self._log))
+            listeners.append(self._log)
         # SDO answers need a receiver while configure waits for them.
         notifier = can.Notifier(self._bus, listeners, timeout=0.05)
         try:
