@@ -7,6 +7,7 @@ simulated devices' file and a commented template for a real vehicle.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
@@ -16,8 +17,8 @@ from typing import TypeVar
 import can
 
 from mission.plan.findings import Finding, Mark
-from mission.plan.loader import Invalid, Reader, Tries, sorted_findings
-from mission.plan.source import Node, NodeScalar, parse_yaml, read_text
+from mission.plan.loader import Reader, Tries, parse_located
+from mission.plan.source import Node, NodeScalar, read_text
 from vehicle.drivers.canopen.config import (
     BusConfig,
     CanopenConfig,
@@ -35,8 +36,11 @@ __all__ = ["ConfigResult", "load_vehicle_config", "parse_vehicle_config"]
 
 FORMAT_VERSION = 1
 PERIOD_S = 0.05
+BITRATES = (10_000, 20_000, 50_000, 125_000, 250_000, 500_000, 800_000, 1_000_000)
+DIRECTIONS = {d.value: d for d in CountingDirection}
+COMMS_LOSS = {"pre-operational": CommsLossState.PRE_OPERATIONAL, "stopped": CommsLossState.STOPPED}
 T = TypeVar("T")
-Found = dict[str, tuple[Mark, Node]]
+Read = Callable[[Node, str], T]
 
 
 @dataclass
@@ -48,11 +52,7 @@ class ConfigResult:
 
 
 class _Config(Reader):
-    def get(self, found: Found, key: str, read: Callable[[Node, str], T], default: T) -> T:
-        """An optional key: its value read, or the default."""
-        if key not in found:
-            return default
-        return read(found[key][1], key)
+    """The plan loader's reader, with the configuration's kinds of value."""
 
     def node_id(self, node: Node, what: str) -> int:
         value = self.integer(node, what)
@@ -60,7 +60,7 @@ class _Config(Reader):
             raise self.error(node.mark, f"{what} must be a CANopen node id, 1 to 127, got {value}")
         return value
 
-    def small(self, low: int, high: int) -> Callable[[Node, str], int]:
+    def whole(self, low: int, high: int) -> Read[int]:
         def read(node: Node, what: str) -> int:
             value = self.integer(node, what)
             if not low <= value <= high:
@@ -69,30 +69,30 @@ class _Config(Reader):
 
         return read
 
-    def seconds(self, low: float, high: float) -> Callable[[Node, str], float]:
-        def read(node: Node, what: str) -> float:
-            return self.number(node, what, low=low, high=high, low_open=True, unit="s")
+    def seconds(self, high: float) -> Read[float]:
+        return partial(self._seconds, high=high)
 
-        return read
+    def _seconds(self, node: Node, what: str, *, high: float) -> float:
+        return self.number(node, what, low=0.0, high=high, low_open=True, unit="s")
+
+    def volts(self, node: Node, what: str) -> float:
+        return self.number(node, what, low=0.0, high=1.0, low_open=True, unit="V")
 
     def hex32(self, node: Node, what: str) -> int:
         value = node.value if isinstance(node, NodeScalar) else None
+        number = -1
         if isinstance(value, str):
-            try:
+            with contextlib.suppress(ValueError):
                 number = int(value, 0)
-            except ValueError:
-                number = -1
         elif isinstance(value, int) and not isinstance(value, bool):
             number = value
-        else:
-            number = -1
         if not 0 <= number <= 0xFFFF_FFFF:
             raise self.error(
                 node.mark, f"{what} must be a 32-bit number such as 0x000001A2, not {value!r}"
             )
         return number
 
-    def choice(self, options: dict[str, T]) -> Callable[[Node, str], T]:
+    def choice(self, options: dict[str, T]) -> Read[T]:
         def read(node: Node, what: str) -> T:
             text = self.text(node, what)
             if text not in options:
@@ -103,308 +103,271 @@ class _Config(Reader):
 
         return read
 
+    def interface(self, node: Node, what: str) -> str:
+        name = self.text(node, what)
+        known = sorted(can.interfaces.VALID_INTERFACES)
+        if name not in known:
+            raise self.error(
+                node.mark,
+                f"{what} {name!r} is not one python-can knows; use one of {', '.join(known)}",
+            )
+        return name
+
+    def bitrate(self, node: Node, what: str) -> int:
+        value = self.integer(node, what)
+        if value not in BITRATES:
+            shown = ", ".join(str(b) for b in BITRATES)
+            raise self.error(
+                node.mark, f"{what} must be a CANopen bitrate ({shown} bit/s), got {value}"
+            )
+        return value
+
+
+class _Keys:
+    """One mapping's keys, each read with the mapping's name in its messages. A value
+    that is wrong is recorded and gives the default, so that every error of the file
+    is found in one pass; :meth:`done` then fails the mapping."""
+
+    def __init__(
+        self,
+        r: _Config,
+        node: Node,
+        what: str,
+        required: tuple[str, ...],
+        optional: tuple[str, ...] = (),
+        *,
+        prefix: str | None = None,
+    ) -> None:
+        """``prefix`` starts each key's name in messages (``what`` unless given)."""
+        self.r = r
+        self.what = what
+        self.prefix = what if prefix is None else prefix
+        self.node = node
+        self.found = r.mapping(node, what, required, optional)
+        self.required = required
+        self.tries = Tries()
+
+    def __call__(self, key: str, read: Read[T], default: T) -> T:
+        if key not in self.found:
+            self.tries.failed |= key in self.required  # reported by mapping()
+            return default
+        name = f"{self.prefix} {key}".lstrip()
+        return self.tries(lambda: read(self.found[key][1], name), default)
+
+    def mark(self, key: str) -> Mark:
+        """Where ``key``'s value is (the mapping itself when it is absent)."""
+        return self.found[key][1].mark if key in self.found else self.node.mark
+
+    def done(self) -> None:
+        self.tries.check()
+
 
 def _identity(r: _Config, node: Node, what: str) -> NodeIdentity:
-    found = r.mapping(node, what, (), ("vendor-id", "product-code"))
-    return NodeIdentity(
-        vendor_id=r.get(found, "vendor-id", r.hex32, None),
-        product_code=r.get(found, "product-code", r.hex32, None),
+    k = _Keys(r, node, what, (), ("vendor-id", "product-code"))
+    identity = NodeIdentity(
+        vendor_id=k("vendor-id", r.hex32, None), product_code=k("product-code", r.hex32, None)
     )
+    k.done()
+    return identity
 
 
 def _bus(r: _Config, node: Node, what: str) -> BusConfig:
-    found = r.mapping(node, what, ("interface", "channel"), ("bitrate",))
-    tries = Tries()
-    interface = tries(lambda: r.text(found["interface"][1], "bus interface"), "")
-    known = sorted(can.interfaces.VALID_INTERFACES)
-    if interface and interface not in known:
-        tries.failed = True
-        r.error(
-            found["interface"][1].mark,
-            f"bus interface {interface!r} is not one python-can knows; use one of "
-            + ", ".join(known),
-        )
-    channel = tries(lambda: r.text(found["channel"][1], "bus channel", allow_numbers=True), "")
-    bitrate = tries(lambda: r.get(found, "bitrate", lambda n, w: _bitrate(r, n), 500_000), 500_000)
-    tries.check()
-    return BusConfig(interface=interface, channel=channel, bitrate=bitrate)
+    k = _Keys(r, node, what, ("interface", "channel"), ("bitrate",))
+    bus = BusConfig(
+        interface=k("interface", r.interface, ""),
+        channel=k("channel", partial(r.text, allow_numbers=True), ""),
+        bitrate=k("bitrate", r.bitrate, 500_000),
+    )
+    k.done()
+    return bus
 
 
-def _bitrate(r: _Config, node: Node) -> int:
-    rates = (10_000, 20_000, 50_000, 125_000, 250_000, 500_000, 800_000, 1_000_000)
-    value = r.integer(node, "bus bitrate")
-    if value not in rates:
-        raise r.error(
-            node.mark,
-            f"bus bitrate must be a CANopen bitrate ({', '.join(str(b) for b in rates)} bit/s), "
-            f"got {value}",
-        )
-    return value
+def _host(r: _Config, node: Node, what: str) -> tuple[int, float]:
+    k = _Keys(r, node, what, ("node-id", "heartbeat"))
+    host = k("node-id", r.node_id, 127), k("heartbeat", r.seconds(5.0), 0.1)
+    k.done()
+    return host
 
 
 def _encoder(r: _Config, node: Node, what: str) -> EncoderConfig:
-    found = r.mapping(node, what, ("node-id",), ("tpdo", "direction", "identity"))
-    tries = Tries()
-    directions = {d.value: d for d in CountingDirection}
-    enc = EncoderConfig(
-        node_id=tries(lambda: r.node_id(found["node-id"][1], f"{what} node-id"), 1),
-        tpdo=tries(lambda: r.get(found, "tpdo", r.small(1, 4), 1), 1),
-        direction=tries(
-            lambda: r.get(found, "direction", r.choice(directions), CountingDirection.CW),
-            CountingDirection.CW,
-        ),
-        identity=tries(
-            lambda: r.get(
-                found, "identity", lambda n, w: _identity(r, n, f"{what} {w}"), NodeIdentity()
-            ),
-            NodeIdentity(),
-        ),
+    k = _Keys(r, node, what, ("node-id",), ("tpdo", "direction", "identity"))
+    encoder = EncoderConfig(
+        node_id=k("node-id", r.node_id, 1),
+        tpdo=k("tpdo", r.whole(1, 4), 1),
+        direction=k("direction", r.choice(DIRECTIONS), CountingDirection.CW),
+        identity=k("identity", partial(_identity, r), NodeIdentity()),
     )
-    tries.check()
-    return enc
+    k.done()
+    return encoder
 
 
 def _encoders(r: _Config, node: Node, what: str) -> tuple[int, EncoderConfig, EncoderConfig]:
-    found = r.mapping(node, what, ("left", "right"), ("counts-per-turn",))
-    tries = Tries()
-    counts = tries(lambda: r.get(found, "counts-per-turn", r.small(16, 1 << 24), 4096), 4096)
-    left = tries(lambda: _encoder(r, found["left"][1], "left encoder"), EncoderConfig(node_id=2))
-    right = tries(lambda: _encoder(r, found["right"][1], "right encoder"), EncoderConfig(node_id=3))
-    tries.check()
+    k = _Keys(r, node, "encoders", ("left", "right"), ("counts-per-turn",))
+    counts = k("counts-per-turn", r.whole(16, 1 << 24), 4096)
+    # The messages say "left encoder node-id", as an operator would.
+    left = k("left", lambda n, _: _encoder(r, n, "left encoder"), EncoderConfig(node_id=2))
+    right = k("right", lambda n, _: _encoder(r, n, "right encoder"), EncoderConfig(node_id=3))
+    k.done()
     return counts, left, right
 
 
-def _bit(read: Callable[[Node, str], int], found: Found, name: str, what: str) -> int:
-    return read(found[name][1], f"{what} {name} bit")
-
-
 def _bits(r: _Config, node: Node, what: str, names: tuple[str, ...]) -> dict[str, int]:
-    found = r.mapping(node, what, names, ())
-    tries = Tries()
-    read_bit = r.small(0, 7)
-    bits = {n: tries(partial(_bit, read_bit, found, n, what), i) for i, n in enumerate(names)}
-    tries.check()
+    k = _Keys(r, node, what, names)
+    bits = {name: k(name, r.whole(0, 7), i) for i, name in enumerate(names)}
+    k.done()
     seen: dict[int, str] = {}
-    for n, b in bits.items():
-        if b in seen:
+    for name, bit in bits.items():
+        if bit in seen:
             raise r.error(
-                found[n][1].mark, f"{what} {n} uses bit {b}, as {seen[b]} does: give each its own"
+                k.mark(name),
+                f"{what} {name} uses bit {bit}, as {seen[bit]} does: give each its own",
             )
-        seen[b] = n
+        seen[bit] = name
     return bits
+
+
+def _inputs(r: _Config, node: Node, what: str) -> DigitalInputs:
+    b = _bits(r, node, what, ("estop-closed", "legs-up", "legs-down"))
+    return DigitalInputs(
+        estop_closed_bit=b["estop-closed"], legs_up_bit=b["legs-up"], legs_down_bit=b["legs-down"]
+    )
+
+
+def _outputs(r: _Config, node: Node, what: str) -> DigitalOutputs:
+    b = _bits(r, node, what, ("legs-lower", "legs-raise"))
+    return DigitalOutputs(legs_lower_bit=b["legs-lower"], legs_raise_bit=b["legs-raise"])
+
+
+def _valve_channels(r: _Config, node: Node, what: str) -> tuple[int, int]:
+    k = _Keys(r, node, what, ("left", "right"))
+    channels = k("left", r.whole(1, 2), 1), k("right", r.whole(1, 2), 2)
+    k.done()
+    if channels[0] == channels[1]:
+        raise r.error(k.mark("right"), "the two valves need two analog output channels")
+    return channels
 
 
 def _module(r: _Config, node: Node, what: str) -> tuple[IoModuleConfig, float]:
     optional = (
-        "tpdo",
-        "rpdo",
-        "gyro-channel",
-        "valve-channels",
-        "input-volts-per-count",
-        "output-volts-per-count",
-        "inputs",
-        "outputs",
-        "comms-loss",
-        "identity",
-    )
-    found = r.mapping(node, what, ("node-id", "heartbeat-timeout"), optional)
-    tries = Tries()
+        "tpdo", "rpdo", "gyro-channel", "valve-channels", "input-volts-per-count",
+        "output-volts-per-count", "inputs", "outputs", "comms-loss", "identity",
+    )  # fmt: skip
+    k = _Keys(r, node, what, ("node-id", "heartbeat-timeout"), optional)
     d = IoModuleConfig(node_id=1)
-    volts = lambda n, w: r.number(n, f"{what} {w}", low=0.0, high=1.0, low_open=True, unit="V")  # noqa: E731
-    channels = tries(
-        lambda: r.get(found, "valve-channels", lambda n, w: _valve_channels(r, n), (1, 2)), (1, 2)
-    )
-    inputs = tries(
-        lambda: r.get(
-            found,
-            "inputs",
-            lambda n, w: _bits(r, n, "inputs", ("estop-closed", "legs-up", "legs-down")),
-            None,
-        ),
-        None,
-    )
-    outputs = tries(
-        lambda: r.get(
-            found,
-            "outputs",
-            lambda n, w: _bits(r, n, "outputs", ("legs-lower", "legs-raise")),
-            None,
-        ),
-        None,
-    )
-    losses = {"pre-operational": CommsLossState.PRE_OPERATIONAL, "stopped": CommsLossState.STOPPED}
+    channels = k("valve-channels", partial(_valve_channels, r), (1, 2))
     module = IoModuleConfig(
-        node_id=tries(lambda: r.node_id(found["node-id"][1], f"{what} node-id"), 1),
-        tpdo=tries(lambda: r.get(found, "tpdo", r.small(1, 4), 1), 1),
-        rpdo=tries(lambda: r.get(found, "rpdo", r.small(1, 4), 1), 1),
-        gyro_channel=tries(lambda: r.get(found, "gyro-channel", r.small(1, 2), 1), 1),
+        node_id=k("node-id", r.node_id, 1),
+        tpdo=k("tpdo", r.whole(1, 4), 1),
+        rpdo=k("rpdo", r.whole(1, 4), 1),
+        gyro_channel=k("gyro-channel", r.whole(1, 2), 1),
         left_valve_channel=channels[0],
         right_valve_channel=channels[1],
-        input_volts_per_count=tries(
-            lambda: r.get(found, "input-volts-per-count", volts, d.input_volts_per_count), 1.0
-        ),
-        output_volts_per_count=tries(
-            lambda: r.get(found, "output-volts-per-count", volts, d.output_volts_per_count), 1.0
-        ),
-        inputs=DigitalInputs(
-            estop_closed_bit=inputs["estop-closed"],
-            legs_up_bit=inputs["legs-up"],
-            legs_down_bit=inputs["legs-down"],
-        )
-        if inputs
-        else DigitalInputs(),
-        outputs=DigitalOutputs(
-            legs_lower_bit=outputs["legs-lower"], legs_raise_bit=outputs["legs-raise"]
-        )
-        if outputs
-        else DigitalOutputs(),
-        comms_loss=tries(
-            lambda: r.get(found, "comms-loss", r.choice(losses), CommsLossState.PRE_OPERATIONAL),
-            CommsLossState.PRE_OPERATIONAL,
-        ),
-        identity=tries(
-            lambda: r.get(
-                found, "identity", lambda n, w: _identity(r, n, f"{what} {w}"), NodeIdentity()
-            ),
-            NodeIdentity(),
-        ),
+        input_volts_per_count=k("input-volts-per-count", r.volts, d.input_volts_per_count),
+        output_volts_per_count=k("output-volts-per-count", r.volts, d.output_volts_per_count),
+        inputs=k("inputs", partial(_inputs, r), DigitalInputs()),
+        outputs=k("outputs", partial(_outputs, r), DigitalOutputs()),
+        comms_loss=k("comms-loss", r.choice(COMMS_LOSS), CommsLossState.PRE_OPERATIONAL),
+        identity=k("identity", partial(_identity, r), NodeIdentity()),
     )
-    timeout = tries(
-        lambda: r.seconds(0.0, 10.0)(found["heartbeat-timeout"][1], f"{what} heartbeat-timeout"),
-        0.3,
-    )
-    tries.check()
+    timeout = k("heartbeat-timeout", r.seconds(10.0), 0.3)
+    k.done()
     return module, timeout
 
 
-def _valve_channels(r: _Config, node: Node) -> tuple[int, int]:
-    found = r.mapping(node, "valve-channels", ("left", "right"), ())
-    tries = Tries()
-    left = tries(lambda: r.small(1, 2)(found["left"][1], "left valve channel"), 1)
-    right = tries(lambda: r.small(1, 2)(found["right"][1], "right valve channel"), 2)
-    tries.check()
-    if left == right:
-        raise r.error(found["right"][1].mark, "the two valves need two analog output channels")
-    return left, right
+def _timing(r: _Config, node: Node, what: str) -> TimingConfig:
+    keys = ("read-deadline", "sdo-timeout", "node-heartbeat", "node-heartbeat-timeout")
+    k = _Keys(r, node, what, (), keys)
+    d = TimingConfig()
+    timing = TimingConfig(
+        # The read waits inside the 50 ms period, leaving the controller its share.
+        read_deadline_s=k("read-deadline", r.seconds(0.8 * PERIOD_S), d.read_deadline_s),
+        sdo_timeout_s=k("sdo-timeout", r.seconds(10.0), d.sdo_timeout_s),
+        node_heartbeat_s=k("node-heartbeat", r.seconds(5.0), d.node_heartbeat_s),
+        node_heartbeat_timeout_s=k(
+            "node-heartbeat-timeout", r.seconds(10.0), d.node_heartbeat_timeout_s
+        ),
+    )
+    k.done()
+    return timing
+
+
+def _version(r: _Config, node: Node, what: str) -> int:
+    version = r.integer(node, what)
+    if version != FORMAT_VERSION:
+        raise r.error(
+            node.mark,
+            f"vehicle-config {version} is not a format this trackpilot reads; it reads "
+            f"vehicle-config {FORMAT_VERSION}",
+        )
+    return version
 
 
 def _read(r: _Config, root: Node) -> CanopenConfig:
-    found = r.mapping(
+    k = _Keys(
+        r,
         root,
         "the vehicle configuration",
         ("vehicle-config", "bus", "host", "encoders", "io-module"),
         ("timing",),
+        prefix="",
     )
-    tries = Tries()
-    version = tries(lambda: r.integer(found["vehicle-config"][1], "vehicle-config"), FORMAT_VERSION)
-    if version != FORMAT_VERSION and "vehicle-config" in found:
-        tries.failed = True
-        r.error(
-            found["vehicle-config"][1].mark,
-            f"vehicle-config {version} is not a format this trackpilot reads; it reads "
-            f"vehicle-config {FORMAT_VERSION}",
-        )
-    bus = tries(lambda: _bus(r, found["bus"][1], "bus"), BusConfig())
-    host = tries(lambda: _host(r, found["host"][1]), (127, 0.1))
-    encoders = tries(
-        lambda: _encoders(r, found["encoders"][1], "encoders"),
+    k("vehicle-config", partial(_version, r), FORMAT_VERSION)
+    bus = k("bus", partial(_bus, r), BusConfig())
+    host_id, host_heartbeat_s = k("host", partial(_host, r), (127, 0.1))
+    counts, left, right = k(
+        "encoders",
+        partial(_encoders, r),
         (4096, EncoderConfig(node_id=2), EncoderConfig(node_id=3)),
     )
-    module, module_timeout = tries(
-        lambda: _module(r, found["io-module"][1], "io-module"), (IoModuleConfig(node_id=1), 0.3)
-    )
-    timing = tries(
-        lambda: r.get(found, "timing", lambda n, w: _timing(r, n), TimingConfig()), TimingConfig()
-    )
-    tries.check()
-    timing = TimingConfig(
-        read_deadline_s=timing.read_deadline_s,
-        sdo_timeout_s=timing.sdo_timeout_s,
-        node_heartbeat_s=timing.node_heartbeat_s,
-        node_heartbeat_timeout_s=timing.node_heartbeat_timeout_s,
-        host_heartbeat_s=host[1],
-        module_heartbeat_timeout_s=module_timeout,
-    )
+    module, module_timeout_s = k("io-module", partial(_module, r), (IoModuleConfig(node_id=1), 0.3))
+    timing = k("timing", partial(_timing, r), TimingConfig())
+    k.done()
     config = CanopenConfig(
         bus=bus,
-        host_node_id=host[0],
-        counts_per_turn=encoders[0],
-        left_encoder=encoders[1],
-        right_encoder=encoders[2],
+        host_node_id=host_id,
+        counts_per_turn=counts,
+        left_encoder=left,
+        right_encoder=right,
         io_module=module,
-        timing=timing,
+        timing=TimingConfig(
+            read_deadline_s=timing.read_deadline_s,
+            sdo_timeout_s=timing.sdo_timeout_s,
+            node_heartbeat_s=timing.node_heartbeat_s,
+            node_heartbeat_timeout_s=timing.node_heartbeat_timeout_s,
+            host_heartbeat_s=host_heartbeat_s,
+            module_heartbeat_timeout_s=module_timeout_s,
+        ),
     )
-    _cross_checks(r, found, config)
+    _cross_checks(r, k, config)
     return config
 
 
-def _host(r: _Config, node: Node) -> tuple[int, float]:
-    found = r.mapping(node, "host", ("node-id", "heartbeat"), ())
-    tries = Tries()
-    node_id = tries(lambda: r.node_id(found["node-id"][1], "host node-id"), 127)
-    heartbeat = tries(lambda: r.seconds(0.0, 5.0)(found["heartbeat"][1], "host heartbeat"), 0.1)
-    tries.check()
-    return node_id, heartbeat
-
-
-def _timing(r: _Config, node: Node) -> TimingConfig:
-    keys = ("read-deadline", "sdo-timeout", "node-heartbeat", "node-heartbeat-timeout")
-    found = r.mapping(node, "timing", (), keys)
-    d = TimingConfig()
-    tries = Tries()
-    # The read waits inside the 50 ms period, leaving the controller its share.
-    deadline = tries(
-        lambda: r.get(found, "read-deadline", r.seconds(0.0, 0.8 * PERIOD_S), d.read_deadline_s),
-        d.read_deadline_s,
-    )
-    sdo = tries(
-        lambda: r.get(found, "sdo-timeout", r.seconds(0.0, 10.0), d.sdo_timeout_s), d.sdo_timeout_s
-    )
-    beat = tries(
-        lambda: r.get(found, "node-heartbeat", r.seconds(0.0, 5.0), d.node_heartbeat_s),
-        d.node_heartbeat_s,
-    )
-    lost = tries(
-        lambda: r.get(
-            found, "node-heartbeat-timeout", r.seconds(0.0, 10.0), d.node_heartbeat_timeout_s
-        ),
-        d.node_heartbeat_timeout_s,
-    )
-    tries.check()
-    return TimingConfig(
-        read_deadline_s=deadline,
-        sdo_timeout_s=sdo,
-        node_heartbeat_s=beat,
-        node_heartbeat_timeout_s=lost,
-    )
-
-
-def _cross_checks(r: _Config, found: Found, c: CanopenConfig) -> None:
+def _cross_checks(r: _Config, k: _Keys, c: CanopenConfig) -> None:
     ids = {
-        "the host": c.host_node_id,
-        "the I/O module": c.io_module.node_id,
-        "the left encoder": c.left_encoder.node_id,
-        "the right encoder": c.right_encoder.node_id,
+        "the host": (c.host_node_id, "host"),
+        "the I/O module": (c.io_module.node_id, "io-module"),
+        "the left encoder": (c.left_encoder.node_id, "encoders"),
+        "the right encoder": (c.right_encoder.node_id, "encoders"),
     }
     seen: dict[int, str] = {}
-    for who, node_id in ids.items():
+    for who, (node_id, key) in ids.items():
         if node_id in seen:
             raise r.error(
-                found["encoders"][1].mark if "encoder" in who else found["io-module"][1].mark,
+                k.mark(key),
                 f"{who} has node id {node_id}, as {seen[node_id]} does: every node needs its own",
             )
         seen[node_id] = who
     t = c.timing
     if t.node_heartbeat_timeout_s < 2 * t.node_heartbeat_s:
         raise r.error(
-            found["timing"][1].mark if "timing" in found else found["vehicle-config"][1].mark,
+            k.mark("timing"),
             f"node-heartbeat-timeout ({t.node_heartbeat_timeout_s:g} s) must be at least twice "
             f"the node-heartbeat ({t.node_heartbeat_s:g} s), or one late heartbeat stops "
             "the vehicle",
         )
     if t.module_heartbeat_timeout_s < 2 * t.host_heartbeat_s:
         raise r.error(
-            found["io-module"][1].mark,
+            k.mark("io-module"),
             f"io-module heartbeat-timeout ({t.module_heartbeat_timeout_s:g} s) must be at least "
             f"twice the host heartbeat ({t.host_heartbeat_s:g} s)",
         )
@@ -412,17 +375,8 @@ def _cross_checks(r: _Config, found: Found, c: CanopenConfig) -> None:
 
 def parse_vehicle_config(text: str) -> ConfigResult:
     """A vehicle configuration from YAML text."""
-    root, findings = parse_yaml(text)
-    if root is None:
-        return ConfigResult(None, findings)
-    reader = _Config()
-    reader.findings = findings
-    try:
-        config = _read(reader, root)
-    except Invalid:
-        return ConfigResult(None, sorted_findings(reader.findings))
-    findings = sorted_findings(reader.findings)
-    # An unknown key is an error too: nothing is run on a file that has one.
+    config, findings = parse_located(text, _Config(), _read)
+    # An unknown key is an error too: nothing runs on a file that has one.
     errors = any(f.severity == "error" for f in findings)
     return ConfigResult(None if errors else config, findings)
 

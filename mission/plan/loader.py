@@ -35,7 +35,7 @@ from mission.plan.model import (
 from mission.plan.source import Node, NodeMap, NodeScalar, NodeSeq, parse_yaml, read_text
 from vehicle.pose import Pose
 
-__all__ = ["Invalid", "LoadResult", "Reader", "Tries", "load_plan", "parse_plan", "sorted_findings"]
+__all__ = ["LoadResult", "Reader", "Tries", "load_plan", "parse_located", "parse_plan"]
 
 FORMAT_VERSION = 1
 MAX_COORDINATE_M = 10_000.0  # a building site, not a continent
@@ -697,18 +697,30 @@ def _read_station(
     )
 
 
-def parse_plan(text: str) -> LoadResult:
-    """Load a plan from YAML text."""
+R = TypeVar("R", bound="_Reader")
+
+
+def parse_located(
+    text: str, reader: R, read: Callable[[R, Node], T]
+) -> tuple[T | None, list[Finding]]:
+    """``read`` of the YAML ``text``'s root, with every finding in file order; None when
+    a value was wrong. Plans and the other files read like them (the vehicle
+    configuration) go through here."""
     root, findings = parse_yaml(text)
     if root is None:
-        return LoadResult(None, findings)
-    reader = _Reader()
+        return None, findings
     reader.findings = findings
     try:
-        plan = _read_plan(reader, root)
+        value = read(reader, root)
     except _Invalid:
-        return LoadResult(None, _sorted(reader.findings))
-    return LoadResult(plan, _sorted(reader.findings))
+        return None, _sorted(reader.findings)
+    return value, _sorted(reader.findings)
+
+
+def parse_plan(text: str) -> LoadResult:
+    """Load a plan from YAML text."""
+    plan, findings = parse_located(text, _Reader(), _read_plan)
+    return LoadResult(plan, findings)
 
 
 def load_plan(path: Path) -> LoadResult:
@@ -723,6 +735,4 @@ def _sorted(findings: list[Finding]) -> list[Finding]:
 # The located-YAML reading, shared with the other files read like plans (the vehicle
 # configuration): every problem at its line and column, all of them in one pass.
 Reader = _Reader
-Invalid = _Invalid
 Tries = _Tries
-sorted_findings = _sorted
