@@ -6,9 +6,9 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from enum import Enum
 
 import can
-import numpy as np
 
 from vehicle.drivers.canopen import CanopenConfig, CanopenVehicleIO
 from vehicle.drivers.canopen.probe import ProbeResult, probe
@@ -16,11 +16,18 @@ from vehicle.io import VehicleIO
 from vehicle.pose import Pose
 from vehicle.sim.canopen_devices import SimulatedCanopenDevices
 from vehicle.sim.canopen_vehicle import CanopenSimVehicle
-from vehicle.sim.experiments import child_seed
+from vehicle.sim.experiments import seeded_unit
 from vehicle.sim.model import PhysicalVehicle
-from vehicle.sim.profile import paper_profile
 
-__all__ = ["ServedIO", "open_served_io", "probe_lines", "probe_vehicle"]
+__all__ = ["IoKind", "ServedIO", "open_served_io", "probe_lines", "probe_vehicle"]
+
+
+class IoKind(Enum):
+    """What ``vehicle serve`` drives."""
+
+    SIM = "sim"  # the simulated vehicle in this process
+    CANOPEN = "canopen"  # the real vehicle's CANopen bus
+    CANOPEN_SIM = "canopen-sim"  # the CANopen driver against simulated devices
 
 
 @dataclass
@@ -41,9 +48,17 @@ class ServedIO:
 
 
 def _physical(seed: int) -> PhysicalVehicle:
-    root = np.random.SeedSequence(seed)
-    unit = paper_profile().sample_unit(np.random.default_rng(child_seed(root, 0)))
-    return PhysicalVehicle(unit, np.random.default_rng(child_seed(root, 1)))
+    """The simulated vehicle of ``seed``, as ``trackpilot run --seed`` simulates it."""
+    return PhysicalVehicle(*seeded_unit(seed))
+
+
+def _placer(vehicle: PhysicalVehicle | CanopenSimVehicle) -> Callable[[float, float, float], None]:
+    """The server's ``place``: a simulated vehicle put at a pose, legs up."""
+
+    def place(x_m: float, y_m: float, heading_rad: float) -> None:
+        vehicle.place(Pose(x_m, y_m, heading_rad), legs_down=False)
+
+    return place
 
 
 def _log_closer(log: can.Listener | None) -> tuple[Callable[[], None], ...]:
@@ -51,54 +66,34 @@ def _log_closer(log: can.Listener | None) -> tuple[Callable[[], None], ...]:
 
 
 def open_served_io(
-    kind: str, config: CanopenConfig | None, seed: int, log: can.Listener | None
+    kind: IoKind, config: CanopenConfig | None, seed: int, log: can.Listener | None
 ) -> ServedIO:
-    """``kind`` 'sim', 'canopen-sim' or 'canopen', configured and active.
+    """The I/O of ``kind``, configured and active (``config`` for the CANopen kinds).
 
-    ``ConfigureRefused`` when the CANopen devices refuse their set-up.
+    ``ConfigureRefused`` when the CANopen devices refuse their set-up; the CAN log is
+    closed then.
     """
-    if kind == "sim":
-        vehicle = _physical(seed)
-
-        def place(x_m: float, y_m: float, heading_rad: float) -> None:
-            vehicle.place(Pose(x_m, y_m, heading_rad), legs_down=False)
-
-        return ServedIO(
-            vehicle,
-            "the simulated vehicle",
-            vehicle.advance,
-            vehicle.periods(),
-            lambda: vehicle.truth,
-            place,
-        )
-    assert config is not None
-    if kind == "canopen-sim":
-        try:
-            sim = CanopenSimVehicle(config, _physical(seed), can_log=log)
-        except BaseException:
-            _close_log(log)
-            raise
-
-        def place_sim(x_m: float, y_m: float, heading_rad: float) -> None:
-            sim.place(Pose(x_m, y_m, heading_rad), legs_down=False)
-
-        return ServedIO(
-            sim,
-            "the simulated vehicle over CANopen",
-            sim.advance,
-            sim.periods(),
-            lambda: sim.truth,
-            place_sim,
-            (sim.close, *_log_closer(log)),
-        )
-    driver = CanopenVehicleIO(config, can_log=log)
     try:
+        if kind is IoKind.SIM:
+            v = _physical(seed)
+            label = "the simulated vehicle"
+            return ServedIO(v, label, v.advance, v.periods(), lambda: v.truth, _placer(v))
+        assert config is not None
+        if kind is IoKind.CANOPEN_SIM:
+            sim = CanopenSimVehicle(config, _physical(seed), can_log=log)
+            return ServedIO(
+                sim, "the simulated vehicle over CANopen", sim.advance, sim.periods(),
+                lambda: sim.truth, _placer(sim), (sim.close, *_log_closer(log)),
+            )  # fmt: skip
+        driver = CanopenVehicleIO(config, can_log=log)
         driver.configure()
+        driver.activate()
+        return ServedIO(
+            driver, "the vehicle over CANopen", closers=(driver.close, *_log_closer(log))
+        )
     except BaseException:
         _close_log(log)
         raise
-    driver.activate()
-    return ServedIO(driver, "the vehicle over CANopen", closers=(driver.close, *_log_closer(log)))
 
 
 def _close_log(log: can.Listener | None) -> None:
@@ -107,11 +102,11 @@ def _close_log(log: can.Listener | None) -> None:
 
 
 def probe_vehicle(
-    kind: str, config: CanopenConfig, seed: int, log: can.Listener | None
+    kind: IoKind, config: CanopenConfig, seed: int, log: can.Listener | None
 ) -> ProbeResult:
     """The commissioning check on the real bus, or on simulated devices."""
     try:
-        if kind == "canopen-sim":
+        if kind is IoKind.CANOPEN_SIM:
             devices = SimulatedCanopenDevices(config, _physical(seed))
             try:
                 driver = CanopenVehicleIO(config, clock=devices.now, can_log=log)

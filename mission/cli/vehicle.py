@@ -15,7 +15,7 @@ import typer
 from mission.cli.common import err as _err
 from mission.cli.common import fail, say
 from mission.cli.common import out as _out
-from mission.hardware import ServedIO, open_served_io, probe_lines, probe_vehicle
+from mission.hardware import IoKind, ServedIO, open_served_io, probe_lines, probe_vehicle
 from mission.links import LinkStatus
 from mission.plan.findings import PlanFileError
 from mission.tcp_link import ControlRefused, TcpLink, parse_address
@@ -50,7 +50,7 @@ def _secret(path: Path | None) -> bytes | None:
     return data
 
 
-IO_KINDS = ("sim", "canopen", "canopen-sim")
+IO_KINDS = tuple(k.value for k in IoKind)
 IoOpt = Annotated[
     str | None,
     typer.Option(
@@ -78,10 +78,12 @@ CanLogOpt = Annotated[
 ]
 
 
-def _vehicle_config(path: Path | None, io: str) -> CanopenConfig:
+def _vehicle_config(path: Path | None, io: IoKind) -> CanopenConfig:
     """The ``--config`` file, or exit 2 with every problem at its line."""
     if path is None:
-        raise fail(f"--io {io} needs --config VEHICLE.yaml (config/canopen-sim.yaml to try it)")
+        raise fail(
+            f"--io {io.value} needs --config VEHICLE.yaml (config/canopen-sim.yaml to try it)"
+        )
     try:
         loaded = load_vehicle_config(path)
     except PlanFileError as exc:
@@ -102,7 +104,7 @@ def _can_log(path: Path | None) -> can.Listener | None:
         raise fail(f"cannot write the CAN log {path}: {exc}") from None
 
 
-def _io_kind(io: str | None, sim: bool) -> str:
+def _io_kind(io: str | None, sim: bool) -> IoKind:
     kind = io or ("sim" if sim else None)
     if kind is None:
         raise fail("give --io canopen --config VEHICLE.yaml for the vehicle, or --io sim")
@@ -110,7 +112,7 @@ def _io_kind(io: str | None, sim: bool) -> str:
         raise fail(f"--io must be one of {', '.join(IO_KINDS)}, not {kind!r}")
     if sim and kind != "sim":
         raise fail(f"--sim and --io {kind} contradict each other: give one")
-    return kind
+    return IoKind(kind)
 
 
 @app.command("serve")
@@ -161,12 +163,12 @@ def serve(
     params = controller_params(controller_name, load_calibration(calibration))
     if not (math.isfinite(speedup) and 0 < speedup <= 100):
         raise fail(f"--speedup must be between 0 and 100, got {speedup}")
-    if kind == "canopen" and speedup != 1.0:
+    if kind is IoKind.CANOPEN and speedup != 1.0:
         raise fail("--speedup is for simulation: the real vehicle runs in real time")
-    if kind == "sim" and (config_file is not None or can_log is not None):
+    if kind is IoKind.SIM and (config_file is not None or can_log is not None):
         raise fail("--config and --can-log are for --io canopen and --io canopen-sim")
-    cfg = _vehicle_config(config_file, kind) if kind != "sim" else None
-    served = _open_io(kind, cfg, seed, speedup, _can_log(can_log))
+    cfg = _vehicle_config(config_file, kind) if kind is not IoKind.SIM else None
+    served = _open_io(kind, cfg, seed, _can_log(can_log))
     controller = Controller(params)
     runtime = Runtime(
         controller,
@@ -175,7 +177,9 @@ def serve(
         advance=served.advance,
         periods=served.periods,
     )
-    default_unit = f"sim-{seed}" if kind != "canopen" else (config_file or Path("vehicle")).stem
+    default_unit = (
+        f"sim-{seed}" if kind is not IoKind.CANOPEN else (config_file or Path("vehicle")).stem
+    )
     try:
         config = ServerConfig(
             bind=bind, port=port, secret=_secret(secret_file), unit=unit_id or default_unit
@@ -214,7 +218,7 @@ def serve(
 
 
 def _open_io(
-    kind: str, cfg: CanopenConfig | None, seed: int, speedup: float, log: can.Listener | None
+    kind: IoKind, cfg: CanopenConfig | None, seed: int, log: can.Listener | None
 ) -> ServedIO:
     """The I/O the runtime drives, configured and active; exit 1 when the devices refuse."""
     try:
@@ -240,8 +244,9 @@ def probe_command(
     one reading of every signal, and a verdict. Nothing moves."""
     if io not in ("canopen", "canopen-sim"):
         raise fail(f"--io must be 'canopen' or 'canopen-sim', not {io!r}")
-    cfg = _vehicle_config(config_file, io)
-    result = probe_vehicle(io, cfg, seed, _can_log(can_log))
+    kind = IoKind(io)
+    cfg = _vehicle_config(config_file, kind)
+    result = probe_vehicle(kind, cfg, seed, _can_log(can_log))
     for line in probe_lines(cfg, result):
         _out.print(line, markup=False, highlight=False)
     if not result.ready:

@@ -4,6 +4,7 @@ loops and a whole mission through the bus, every injected fault, host death."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ from mission.runfiles import RunDir, plan_hash
 from mission.vehicles import controller_params
 from vehicle import Controller
 from vehicle.commands import Line, Reset, SetPose, Turn
-from vehicle.drivers.canopen import ConfigureRefused, Device, DriverState
+from vehicle.drivers.canopen import CanopenVehicleIO, ConfigureRefused, Device, DriverState
 from vehicle.io import VALVE_LIMIT_VOLTS, Outputs
 from vehicle.pose import Pose
 from vehicle.runtime import Runtime
@@ -150,10 +151,6 @@ def test_configure_refuses_what_is_not_as_configured(fault, says):
 
 def test_configure_refuses_a_node_that_does_not_answer():
     cfg = config(sdo_timeout_s=0.05)
-    from dataclasses import replace
-
-    from vehicle.drivers.canopen import CanopenVehicleIO
-
     driver = CanopenVehicleIO(replace(cfg, io_module=replace(cfg.io_module, node_id=9)))
     with pytest.raises(ConfigureRefused, match=r"node 9.*does not answer over SDO"):
         driver.configure()
@@ -192,8 +189,7 @@ def test_a_delayed_frame_is_late_not_fresh():
     v = can_vehicle(faults=(fault,))
     try:
         _at(1.0, v)
-        readings = [v.read() for _ in range(1)]
-        assert readings[0].right_counts is None
+        assert v.read().right_counts is None
         for _ in range(3):
             v.write(Outputs.safe())
             v.advance(PERIOD_S)
@@ -298,23 +294,13 @@ def test_host_death_the_module_zeroes_the_valves_within_its_heartbeat_time():
         v.close()
 
 
-_shared: dict[str, object] = {}
-
-
-def _property_vehicle():
-    if "v" not in _shared:
-        v = can_vehicle()
-        v.read()
-        _shared["v"] = v
-    return _shared["v"]
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _close_shared():
-    yield
-    v = _shared.pop("v", None)
-    if v is not None:
-        v.close()
+@pytest.fixture(scope="module")
+def shared_vehicle():
+    """One CAN path for every example (hypothesis runs them in one test call)."""
+    v = can_vehicle()
+    v.read()  # outputs go out once a reading has shown the circuit closed
+    yield v
+    v.close()
 
 
 volts = st.one_of(st.floats(-20.0, 20.0), st.just(math.nan), st.just(math.inf))
@@ -323,9 +309,9 @@ volts = st.one_of(st.floats(-20.0, 20.0), st.just(math.nan), st.just(math.inf))
 @settings(max_examples=60, deadline=None, derandomize=True)
 @given(left=volts, right=volts, lower=st.booleans(), raise_=st.booleans())
 def test_every_output_round_trips_within_a_millivolt_and_never_beyond_5_volts(
-    left, right, lower, raise_
+    shared_vehicle, left, right, lower, raise_
 ):
-    v = _property_vehicle()
+    v = shared_vehicle
     asked = Outputs(left, right, lower, raise_)
     v.write(asked)
     v.read()  # the module has acted by the answer to the next SYNC

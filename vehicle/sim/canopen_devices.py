@@ -21,13 +21,13 @@ emergency, answer a wrong device type or resolution, refuse the safe state.
 from __future__ import annotations
 
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any
 
 import can
 import canopen
+from canopen.nmt import NMT_STATES
 from canopen.pdo.base import PdoMap
 from canopen.sdo.exceptions import SdoAbortedError
 
@@ -45,6 +45,7 @@ NMT_PRE_OPERATIONAL = 127
 EMCY_HEARTBEAT_LOST = 0x8130  # CiA 301: life guard or heartbeat error
 ABORT_CANNOT_STORE = 0x08000020
 VALUE_COUNTS = 32768
+_NMT_NUMBERS = {name: number for number, name in NMT_STATES.items()}
 SETTLE_COB_ID = 0x7E3  # outside CANopen's predefined set: the simulation's own marker
 SIM_VENDOR_ID = 0x5450_4C54  # "TPLT": the simulated devices' vendor id in 1018h
 
@@ -85,7 +86,8 @@ class _Device(canopen.LocalNode):
 
     @property
     def nmt_state(self) -> int:
-        return self.nmt._state  # the library keeps the state's number private
+        """The NMT state as its number (canopen gives its name)."""
+        return _NMT_NUMBERS[self.nmt.state]
 
 
 class SimulatedCanopenDevices:
@@ -181,7 +183,7 @@ class SimulatedCanopenDevices:
 
     def _heartbeats(self, now: float) -> None:
         for device, node in self.nodes.items():
-            if not node.heartbeat_ms or self._stopped(CanFaultKind.STOP_HEARTBEAT, device):
+            if not node.heartbeat_ms or self._active(CanFaultKind.STOP_HEARTBEAT, device):
                 continue
             if now - node.last_heartbeat_s >= node.heartbeat_ms / 1000 - 1e-9:
                 node.last_heartbeat_s = now
@@ -281,10 +283,13 @@ class SimulatedCanopenDevices:
         frame, sent from a bus instance of its own, comes after them (the virtual bus
         keeps each sender's order)."""
         self._settled.clear()
+        marker = can.Message(arbitration_id=SETTLE_COB_ID, data=b"", is_extended_id=False)
+        # A bus instance only for the marker, closed at once: one left open would queue
+        # every frame on the channel for nobody.
         with can.Bus(interface="virtual", channel=self.config.bus.channel) as bus:
-            bus.send(can.Message(arbitration_id=SETTLE_COB_ID, data=b"", is_extended_id=False))
-            if not self._settled.wait(timeout_s):
-                raise TimeoutError("the simulated CANopen devices stopped taking frames")
+            bus.send(marker)
+        if not self._settled.wait(timeout_s):
+            raise TimeoutError("the simulated CANopen devices stopped taking frames")
 
     def _on_settle(self, can_id: int, data: bytearray, timestamp: float) -> None:
         self._settled.set()
@@ -350,7 +355,7 @@ class SimulatedCanopenDevices:
 
     # --- SDO ---------------------------------------------------------------------
 
-    def _reader(self, device: Device) -> Any:
+    def _reader(self, device: Device) -> Callable[..., int | None]:
         def read(*, index: int, subindex: int, od: object) -> int | None:
             if index == obj.DEVICE_TYPE:
                 if self._active(CanFaultKind.WRONG_DEVICE_TYPE, device):
@@ -373,7 +378,7 @@ class SimulatedCanopenDevices:
 
         return read
 
-    def _writer(self, device: Device) -> Any:
+    def _writer(self, device: Device) -> Callable[..., None]:
         def write(*, index: int, subindex: int, od: object, data: bytes) -> None:
             if (
                 device is Device.IO_MODULE
@@ -412,9 +417,6 @@ class SimulatedCanopenDevices:
             elif f.kind is CanFaultKind.DROP_PDO and f.count:
                 self.faults.remove(f)
                 self._drops[f.device] = f.count
-
-    def _stopped(self, kind: CanFaultKind, device: Device) -> bool:
-        return self._active(kind, device)
 
     def _dropped(self, device: Device) -> bool:
         left = self._drops.get(device, 0)

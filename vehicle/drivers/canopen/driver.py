@@ -146,8 +146,9 @@ class _NodeSetup:
     config: CanopenConfig
     _network: _Network | None
     _nodes: dict[Device, canopen.RemoteNode]
-    _signals: dict[str, PdoVariable]
-    _outputs_map: PdoMap | None
+    _positions: dict[Device, PdoVariable]  # each encoder's 6004h in its TPDO
+    _inputs_map: PdoMap | None  # the module's TPDO: digital inputs, then the gyro
+    _outputs_map: PdoMap | None  # its RPDO: the two valves, then the legs
 
     def _configure_node(self, device: Device, node_id: int) -> NodeReport:
         assert self._network is not None
@@ -247,7 +248,7 @@ class _NodeSetup:
         )
         self._map(report, node.tpdo[cfg.tpdo], [(obj.ENCODER_POSITION, 0)], SYNC_TRANSMISSION)
         if not report.problems:
-            self._signals[device.value] = node.tpdo[cfg.tpdo][0]
+            self._positions[device] = node.tpdo[cfg.tpdo][0]
 
     def _configure_module(self, node: canopen.RemoteNode, report: NodeReport) -> None:
         m = self.config.io_module
@@ -282,9 +283,7 @@ class _NodeSetup:
         for index, sub, value, label in safe_state:
             self._write_checked(report, node, index, sub, value, label)
         if not report.problems:
-            tpdo = node.tpdo[m.tpdo]
-            self._signals["digital inputs"] = tpdo[0]
-            self._signals["gyro"] = tpdo[1]
+            self._inputs_map = node.tpdo[m.tpdo]
             self._outputs_map = node.rpdo[m.rpdo]
 
     def _write_checked(
@@ -368,7 +367,8 @@ class CanopenVehicleIO(_NodeSetup):
         self._heard: dict[Device, int] = {}  # heartbeats since the last read: NMT state
         self._last_heard_s: dict[Device, float] = {}
         self._emergencies: list[str] = []
-        self._signals: dict[str, PdoVariable] = {}
+        self._positions: dict[Device, PdoVariable] = {}
+        self._inputs_map: PdoMap | None = None
         self._outputs_map: PdoMap | None = None
         self._estop_closed = False
         self._last = Readings(None, None, 0.0, False, False, False)
@@ -620,16 +620,17 @@ class CanopenVehicleIO(_NodeSetup):
         cfg = self.config
         counts: list[int | None] = []
         for device in (Device.LEFT_ENCODER, Device.RIGHT_ENCODER):
-            var = self._signals[device.value]
+            var = self._positions[device]
             fresh = var.pdo_parent is not None and var.pdo_parent.cob_id in self._arrived
             raw = int(var.raw) if fresh else -1
             counts.append(raw if 0 <= raw < cfg.counts_per_turn else None)
         last = self._last
-        io_map = self._signals["gyro"].pdo_parent
+        io_map = self._inputs_map
         if io_map is not None and io_map.cob_id in self._arrived:
-            bits = int(self._signals["digital inputs"].raw)
+            digital, gyro = io_map.map[0], io_map.map[1]
+            bits = int(digital.raw)
             inputs = cfg.io_module.inputs
-            gyro_volts = int(self._signals["gyro"].raw) * cfg.io_module.input_volts_per_count
+            gyro_volts = int(gyro.raw) * cfg.io_module.input_volts_per_count
             estop = bool(bits >> inputs.estop_closed_bit & 1)
             up = bool(bits >> inputs.legs_up_bit & 1)
             down = bool(bits >> inputs.legs_down_bit & 1)
