@@ -8,6 +8,7 @@ import re
 from dataclasses import replace
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -331,3 +332,25 @@ def test_every_output_round_trips_within_a_millivolt_and_never_beyond_5_volts(
     assert abs(got.left_volts) <= VALVE_LIMIT_VOLTS and abs(got.right_volts) <= VALVE_LIMIT_VOLTS
     assert (got.legs_lower, got.legs_raise) == (want.legs_lower, want.legs_raise)
     assert np.isfinite([got.left_volts, got.right_volts]).all()
+
+
+class _DeadBus(can.BusABC):
+    """A bus whose controller has gone bus-off: every send fails."""
+
+    def __init__(self) -> None:
+        super().__init__(channel="dead")
+
+    def send(self, msg, timeout=None):
+        raise can.CanOperationError("bus-off")
+
+    def _recv_internal(self, timeout):
+        return None, False
+
+
+def test_configure_on_a_failing_bus_is_a_refusal_not_a_traceback():
+    driver = CanopenVehicleIO(config(), bus_factory=lambda _: _DeadBus())
+    with pytest.raises(ConfigureRefused) as refused:
+        driver.configure()
+    assert len(refused.value.problems) == 3
+    assert all("the bus failed while setting it up: bus-off" in p for p in refused.value.problems)
+    assert driver.state is DriverState.UNCONFIGURED

@@ -181,6 +181,8 @@ class _NodeSetup:
             )
         except SdoAbortedError as exc:
             report.problems.append(f"refused an SDO request: {exc}")
+        except (can.CanError, OSError) as exc:
+            report.problems.append(f"the bus failed while setting it up: {exc}")
         return report
 
     def _check_identity(self, node: canopen.RemoteNode, device: Device, report: NodeReport) -> bool:
