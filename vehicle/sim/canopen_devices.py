@@ -119,7 +119,7 @@ class SimulatedCanopenDevices:
         self._comms_lost = False
         self._host_heard_s: float | None = None  # None: not watching yet
         self._consumer_ms = 0
-        self._host_id = 0
+        self._watched: int | None = None  # COB-ID of the heartbeat 1016h watches
         self._comms_behaviour = CommsLossState.PRE_OPERATIONAL
         self._drops: dict[Device, int] = {}
         self._delayed: list[tuple[float, PdoMap, bytes]] = []
@@ -145,9 +145,6 @@ class SimulatedCanopenDevices:
         self.network.subscribe(SETTLE_COB_ID, self._on_settle)
         self._settled = threading.Event()
         self.network.subscribe(0, self._on_nmt)
-        self.network.subscribe(0x700 + config.host_node_id, self._on_host_heartbeat)
-        module = self.nodes[Device.IO_MODULE]
-        self._rpdo_cob = 0x200 + module.node_id  # until the host maps it
         self._notifier = can.Notifier(self._bus, self.network.listeners, timeout=0.05)
         for node in self.nodes.values():
             self.network.send_message(0x700 + node.node_id, bytes([0]))  # boot-up
@@ -391,7 +388,11 @@ class SimulatedCanopenDevices:
             if index == obj.PRODUCER_HEARTBEAT:
                 node.heartbeat_ms = value
             elif index == obj.CONSUMER_HEARTBEAT and subindex == 1:
-                self._host_id = value >> 16 & 0x7F
+                # Watch the node 1016h names, as the module would.
+                if self._watched is not None:
+                    self.network.unsubscribe(self._watched, self._on_host_heartbeat)
+                self._watched = 0x700 + (value >> 16 & 0x7F)
+                self.network.subscribe(self._watched, self._on_host_heartbeat)
                 self._consumer_ms = value & 0xFFFF
             elif index == obj.ERROR_BEHAVIOUR and subindex == 1:
                 self._comms_behaviour = (
