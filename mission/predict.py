@@ -54,6 +54,7 @@ __all__ = [
     "contact_probe",
     "mission_ops",
     "predict_plan",
+    "station_prediction",
 ]
 
 CONTACT_EVERY = 20  # steps between footprint probes: 1 s, 70 mm of travel at cruise
@@ -90,6 +91,10 @@ class CalibratedUnit:
         )
 
 
+def _rounded(value: float, digits: int) -> float | None:
+    return None if math.isnan(value) else round(value, digits)
+
+
 @dataclass(frozen=True)
 class StationPrediction:
     id: str
@@ -102,6 +107,7 @@ class StationPrediction:
     p_within_tolerance: float
     errors_m: np.ndarray  # (N, 2): true minus estimated position
     placement_p95_m: float = 0.0  # p95 of the true position's distance from the plan
+    p_reached: float = 1.0  # the share of units that got to it (missions can stop)
 
     def ellipse(self) -> tuple[float, float, float, float, float]:
         """For drawing: centre x, y (the planned position plus the mean error); a, b;
@@ -115,17 +121,19 @@ class StationPrediction:
         )
 
     def to_json(self) -> dict[str, object]:
+        """The station's figures; null where no unit reached it."""
         return {
             "id": self.id,
-            "p95_error_m": round(self.p95_error_m, 4),
-            "mean_error_m": [round(v, 4) for v in self.mean_error_m],
+            "p95_error_m": _rounded(self.p95_error_m, 4),
+            "mean_error_m": [_rounded(v, 4) for v in self.mean_error_m],
             "ellipse": {
-                "a_m": round(self.a_m, 4),
-                "b_m": round(self.b_m, 4),
-                "angle_deg": round(self.angle_deg, 1),
+                "a_m": _rounded(self.a_m, 4),
+                "b_m": _rounded(self.b_m, 4),
+                "angle_deg": _rounded(self.angle_deg, 1),
             },
             "p_within_tolerance": round(self.p_within_tolerance, 3),
-            "placement_p95_m": round(self.placement_p95_m, 4),
+            "placement_p95_m": _rounded(self.placement_p95_m, 4),
+            "p_reached": round(self.p_reached, 3),
         }
 
 
@@ -157,18 +165,65 @@ class Prediction:
     seconds: float
     legs: list[LegContact] = field(default_factory=list)  # only moves with contact
     p_contact: float = 0.0  # the share of units that touched something anywhere
+    controller: str = "paper"  # the batch models the paper's controller
+    total_station: bool = False
+    # How the units' missions ended ("completed", "collision", "integrity", ...); the
+    # batch drives every unit to the end.
+    outcomes: dict[str, int] = field(default_factory=dict)
+    real_time_factor: float = 0.0  # simulated mission time per second of computing
 
     def to_json(self) -> dict[str, object]:
         return {
             "runs": self.runs,
-            "controller": "paper",  # the one the batch simulator models
+            "controller": self.controller,
+            "total_station": self.total_station,
             "tolerance_m": self.tolerance_m,
             "stations": [s.to_json() for s in self.stations],
             "p_contact": round(self.p_contact, 4),
             "contacts": [leg.to_json() for leg in self.legs],
+            "outcomes": self.outcomes or {"completed": self.runs},
             "vehicle_steps_per_s": round(self.vehicle_steps_per_s),
+            "real_time_factor": round(self.real_time_factor),
             "seconds": round(self.seconds, 3),
         }
+
+
+def station_prediction(
+    sid: str,
+    planned_xy: tuple[float, float],
+    errors: np.ndarray,
+    placement: np.ndarray,
+    tolerance_m: float,
+    *,
+    p_within: float | None = None,
+    p_reached: float = 1.0,
+) -> StationPrediction:
+    """One station's figures from its units' errors (true minus estimated, (N, 2)) and
+    placements (the true position's distance from the plan's, (N,)); ``p_within``
+    when not every unit reached it (those that did not are not within)."""
+    if len(errors) == 0:
+        nan = float("nan")
+        return StationPrediction(
+            sid, planned_xy, nan, (nan, nan), nan, nan, 0.0, 0.0, errors, nan, p_reached
+        )
+    radial = np.hypot(errors[:, 0], errors[:, 1])
+    a, b, angle = _ellipse(errors)
+    return StationPrediction(
+        id=sid,
+        planned_xy=planned_xy,
+        p95_error_m=float(np.quantile(radial, 0.95)),
+        mean_error_m=(float(errors[:, 0].mean()), float(errors[:, 1].mean())),
+        a_m=a,
+        b_m=b,
+        angle_deg=angle,
+        # Within is where the vehicle truly stood against the plan's station.
+        p_within_tolerance=(
+            float(np.mean(placement <= tolerance_m)) if p_within is None else p_within
+        ),
+        errors_m=errors,
+        placement_p95_m=float(np.quantile(placement, 0.95)),
+        p_reached=p_reached,
+    )
 
 
 def contact_probe(plan: Plan, margin_m: float = CONTACT_MARGIN_M) -> tuple[ContactProbe, list[str]]:
@@ -318,22 +373,7 @@ def predict_plan(
         # stands at the plan within millimetres, so this is also the placement error.
         errors = result.truth[sid][:, :2] - result.estimate[sid][:, :2]
         placement = np.hypot(*(result.truth[sid][:, :2] - np.array([nx, ny])).T)
-        radial = np.hypot(errors[:, 0], errors[:, 1])
-        a, b, angle = _ellipse(errors)
-        stations.append(
-            StationPrediction(
-                id=sid,
-                planned_xy=(nx, ny),
-                p95_error_m=float(np.quantile(radial, 0.95)),
-                mean_error_m=(float(errors[:, 0].mean()), float(errors[:, 1].mean())),
-                a_m=a,
-                b_m=b,
-                angle_deg=angle,
-                p_within_tolerance=float(np.mean(radial <= plan.tolerance_m)),
-                errors_m=errors,
-                placement_p95_m=float(np.quantile(placement, 0.95)),
-            )
-        )
+        stations.append(station_prediction(sid, (nx, ny), errors, placement, plan.tolerance_m))
     return Prediction(
         runs=runs,
         tolerance_m=plan.tolerance_m,

@@ -7,6 +7,7 @@ the checkpoint left the one before it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -23,6 +24,7 @@ from vehicle.pose import Pose
 from vehicle.sim.contact import SiteSolids, Solid
 from vehicle.sim.experiments import run_rng, seeded_unit
 from vehicle.sim.model import PhysicalVehicle
+from vehicle.sim.profile import VehicleProfile
 from vehicle.sim.total_station import TotalStation, TotalStationParams
 
 if TYPE_CHECKING:
@@ -97,10 +99,14 @@ def simulated_link(
     total_station: bool = False,
     calibration: VehicleCalibration | None = None,
     site: SiteSolids | None = None,
+    adjust_unit: Callable[[VehicleProfile], VehicleProfile] | None = None,
 ) -> InProcessLink:
     """The in-process simulated vehicle of ``seed`` at ``start``, with a simulated
-    total station tracking it when asked, and its bumper meeting ``site``."""
+    total station tracking it when asked, and its bumper meeting ``site``;
+    ``adjust_unit`` changes the seed's unit (a prediction of a calibrated one)."""
     unit, rng = seeded_unit(seed, resumes=resumes)
+    if adjust_unit is not None:
+        unit = adjust_unit(unit)
     station = (
         TotalStation(TotalStationParams(), run_rng(seed, "total_station", resumes))
         if total_station
@@ -121,6 +127,7 @@ def open_simulated(
     controller: str = "paper",
     total_station: bool = False,
     calibration: VehicleCalibration | None = None,
+    adjust_unit: Callable[[VehicleProfile], VehicleProfile] | None = None,
 ) -> InProcessLink:
     """The in-process simulated vehicle for a fresh run, or restored from a checkpoint.
 
@@ -135,6 +142,7 @@ def open_simulated(
         total_station=total_station,
         calibration=calibration,
         site=site_solids(plan),
+        adjust_unit=adjust_unit,
     )
     if checkpoint is None:
         link = link_at(plan.start.pose)

@@ -188,7 +188,9 @@ class PoseFilter:
     @property
     def position_sigma_m(self) -> float:
         """1σ of the position: the square root of the larger eigenvalue of its covariance."""
-        return float(math.sqrt(max(np.linalg.eigvalsh(self._cov[:2, :2]))))
+        # The 2×2 symmetric case in closed form: this is read every control period.
+        a, b, c = self._cov[0, 0], self._cov[0, 1], self._cov[1, 1]
+        return float(math.sqrt(max(0.0, 0.5 * (a + c) + math.hypot(0.5 * (a - c), b))))
 
     @property
     def covariance(self) -> PoseCovariance:

@@ -2,4 +2,6 @@
 
 from mission.cli import main
 
-main()
+# Guarded: `predict` starts worker processes, which import this module again.
+if __name__ == "__main__":
+    main()

@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import json
+import math
+import os
+import sys
+import time
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Annotated
 
@@ -10,20 +15,61 @@ import typer
 from rich import box
 from rich.table import Table
 
+from mission.cli.common import ExitCode, fail, say, valid_plan
 from mission.cli.common import out as _out
 from mission.cli.common import read_calibrated_unit as load_calibrated_unit
-from mission.cli.common import valid_plan
-from mission.predict import predict_plan
+from mission.executor import missing_capability
+from mission.plan import CheckResult, Plan
+from mission.plan.compile import compile_plan
+from mission.predict import CalibratedUnit, Prediction, predict_plan
+from mission.vehicles import CONTROLLERS, controller_params
+from vehicle.protocol import Capabilities
 
 MAX_LEGS_SHOWN = 5
+BATCH_RUNS = 1000  # the batch's default: thousands of units cost seconds
+MISSION_RUNS = 100  # whole missions cost seconds each
 
 
 def predict(
     plan: Annotated[Path, typer.Argument(help="The site plan (YAML).", show_default=False)],
+    controller: Annotated[
+        str,
+        typer.Option(
+            help="The controller core to predict, as `run --controller`: 'improved' runs "
+            "the whole mission per unit (filter, sightings, approach, integrity watch); "
+            "'paper' is the vectorised batch of the paper's controller.",
+        ),
+    ] = "improved",
+    total_station: Annotated[
+        bool,
+        typer.Option(
+            "--total-station",
+            help="A simulated total station tracks each unit, as `run --total-station`.",
+        ),
+    ] = False,
     runs: Annotated[
-        int, typer.Option("--runs", min=10, max=100_000, help="Simulated missions.")
-    ] = 1000,
-    seed: Annotated[int, typer.Option(min=0, help="Seed of the simulated units.")] = 1,
+        int | None,
+        typer.Option(
+            "--runs",
+            min=10,
+            max=100_000,
+            help=f"Simulated missions (default {MISSION_RUNS} with the improved "
+            f"controller, {BATCH_RUNS} with the paper's).",
+            show_default=False,
+        ),
+    ] = None,
+    seed: Annotated[
+        int, typer.Option(min=0, help="The first unit: units are those of `run --seed k`.")
+    ] = 1,
+    jobs: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            max=256,
+            help="Processes for the improved controller's missions (default: the CPUs).",
+            show_default=False,
+        ),
+    ] = None,
     calibration: Annotated[
         Path | None,
         typer.Option(
@@ -34,54 +80,148 @@ def predict(
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the prediction as JSON.")] = False,
 ) -> None:
-    """Predict each station's error: N simulated missions on units of the vehicle profile,
-    driven by the paper's controller (the batch simulator models that one only)."""
+    """Predict each station's error and placement: N simulated missions on units of the
+    vehicle profile, with the controller that runs (as `run`, the improved one)."""
+    if controller not in CONTROLLERS:
+        raise fail(f"--controller must be 'paper' or 'improved', not {controller!r}")
+    if total_station and controller == "paper":
+        raise fail(
+            "--total-station needs --controller improved: the paper's controller has no "
+            "filter to fuse the fixes"
+        )
     p, checked = valid_plan(plan, "is not valid; fix it first (trackpilot validate)")
+    missing = missing_capability(
+        p.name, compile_plan(p, checked.items), Capabilities.of(controller_params(controller))
+    )
+    if missing is not None:
+        raise fail(missing)
     unit = load_calibrated_unit(calibration)
-    result = predict_plan(p, checked, runs=runs, seed=seed, unit=unit)
+    if controller == "paper":
+        result = predict_plan(p, checked, runs=runs or BATCH_RUNS, seed=seed, unit=unit)
+    else:
+        result = _missions(p, checked, runs or MISSION_RUNS, seed, jobs, total_station, unit)
     if as_json:
         typer.echo(json.dumps(result.to_json()))
         return
+    _print(p.name, p.tolerance_m, result, calibration)
+
+
+def _missions(
+    p: Plan,
+    checked: CheckResult,
+    runs: int,
+    seed: int,
+    jobs: int | None,
+    total_station: bool,
+    unit: CalibratedUnit | None,
+) -> Prediction:
+    from mission.predict_missions import predict_missions
+
+    jobs = jobs or min(os.cpu_count() or 1, runs)
+    began = time.monotonic()
+    shown = [0.0]
+
+    def progress(done: int, total: int) -> None:
+        # On a terminal only, at most twice a second: a log gets the result alone.
+        now = time.monotonic()
+        if not sys.stderr.isatty() or (now - shown[0] < 0.5 and done < total):
+            return
+        shown[0] = now
+        left = (now - began) / done * (total - done)
+        end = "\n" if done == total else ""
+        sys.stderr.write(f"\rpredicting: {done} of {total} missions, {left:.0f} s left  {end}")
+        sys.stderr.flush()
+
+    try:
+        return predict_missions(
+            p,
+            checked,
+            runs=runs,
+            seed=seed,
+            controller="improved",
+            total_station=total_station,
+            unit=unit,
+            jobs=jobs,
+            progress=progress,
+        )
+    except KeyboardInterrupt:
+        say("\nerror: prediction interrupted; nothing was written")
+        raise typer.Exit(ExitCode.INTERRUPTED) from None
+    except BrokenProcessPool as exc:
+        raise fail(
+            f"a prediction worker process died ({exc}); try --jobs 1, or fewer --runs if "
+            "the machine is short of memory",
+            ExitCode.FAILED,
+        ) from None
+
+
+def _mm(value: float) -> str:
+    return "-" if math.isnan(value) else f"{value * 1000:.0f} mm"
+
+
+def _print(name: str, tolerance_m: float, result: Prediction, calibration: Path | None) -> None:
     who = f" of the unit of {calibration.name}" if calibration is not None else ""
+    law = "the paper's controller" if result.controller == "paper" else "the improved controller"
+    if result.total_station:
+        law += " and a total station"
     table = Table(
-        title=f"{p.name}: {runs} simulated missions{who} with the paper's controller, "
-        f"tolerance ±{p.tolerance_m * 1000:.0f} mm",
+        title=f"{name}: {result.runs} simulated missions{who} with {law}, "
+        f"tolerance ±{tolerance_m * 1000:.0f} mm",
         box=box.SIMPLE_HEAD,
         pad_edge=False,
     )
-    for col in ("station", "p95", "mean error x, y", "95 % ellipse a × b", "axis", "within"):
+    reached = any(s.p_reached < 1.0 for s in result.stations)
+    columns = ["station", "error p95", "placement p95", "95 % ellipse a × b", "axis", "within"]
+    for col in [*columns, *(["reached"] if reached else [])]:
         table.add_column(col, justify="left" if col == "station" else "right", no_wrap=True)
     for s in result.stations:
-        table.add_row(
+        row = [
             s.id,
-            f"{s.p95_error_m * 1000:.0f} mm",
-            f"{s.mean_error_m[0] * 1000:+.0f}, {s.mean_error_m[1] * 1000:+.0f} mm",
-            f"{s.a_m * 1000:.0f} × {s.b_m * 1000:.0f} mm",
-            f"{s.angle_deg:.0f}°",
+            _mm(s.p95_error_m),
+            _mm(s.placement_p95_m),
+            "-" if math.isnan(s.a_m) else f"{s.a_m * 1000:.0f} × {s.b_m * 1000:.0f} mm",
+            "-" if math.isnan(s.angle_deg) else f"{s.angle_deg:.0f}°",
             f"{s.p_within_tolerance * 100:.0f} %",
-        )
+        ]
+        table.add_row(*row, *([f"{s.p_reached * 100:.0f} %"] if reached else []))
     _out.print(table)
+    _line(
+        "error p95: the true position against the estimate (what the robot's work "
+        "inherits); placement p95: the true position against the plan's; within: the "
+        "share of units truly within the tolerance"
+    )
     missed = [s.id for s in result.stations if s.p_within_tolerance < 0.95]
-    _out.print(
+    speed = (
+        f"{result.real_time_factor:,.0f}× real time"
+        if result.real_time_factor
+        else f"{result.vehicle_steps_per_s:,.0f} vehicle steps/s"
+    )
+    _line(
         f"{len(missed)} of {len(result.stations)} stations below 95 % within tolerance"
         + (f": {', '.join(missed)}" if missed else "")
-        + f" ({result.seconds:.1f} s, {result.vehicle_steps_per_s:,.0f} vehicle steps/s)",
-        markup=False,
-        highlight=False,
+        + f" ({result.seconds:.1f} s, {speed})"
     )
-    if result.legs:
-        _out.print(
-            f"contact: {result.p_contact * 100:.0f} % of the units touch the site somewhere "
-            "(true footprints, driving on regardless); per leg, of the units still clear:",
-            markup=False,
-            highlight=False,
+    if result.outcomes and set(result.outcomes) != {"completed"}:
+        ended = ", ".join(f"{n} {cause}" for cause, n in sorted(result.outcomes.items()))
+        _line(f"missions: {ended}")
+    if not result.legs:
+        _line("contact: none of the units touched the site")
+        return
+    how = (
+        "driving on regardless"
+        if result.controller == "paper"
+        else "each stopped by its bumper, as a run would be"
+    )
+    _line(
+        f"contact: {result.p_contact * 100:.0f} % of the units touch the site somewhere "
+        f"(true footprints, {how}); per leg, of the units that began it:"
+    )
+    for leg in sorted(result.legs, key=lambda g: -g.p_contact)[:MAX_LEGS_SHOWN]:
+        _line(
+            f"  line {leg.mark.line} ({leg.what}): {leg.p_contact * 100:.1f} %, "
+            f"most often {leg.touched}"
         )
-        for leg in sorted(result.legs, key=lambda g: -g.p_contact)[:MAX_LEGS_SHOWN]:
-            _out.print(
-                f"  line {leg.mark.line} ({leg.what}): {leg.p_contact * 100:.1f} %, "
-                f"most often {leg.touched}",
-                markup=False,
-                highlight=False,
-            )
-    else:
-        _out.print("contact: none of the units touched the site", markup=False, highlight=False)
+
+
+def _line(text: str) -> None:
+    _out.print(text, markup=False, highlight=False)

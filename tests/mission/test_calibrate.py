@@ -153,7 +153,9 @@ def test_a_prediction_for_the_calibrated_unit(calibrated, tmp_path):
     small = str(ROOT / "tests" / "plans" / "small-room.yaml")
 
     def last_p95(*extra: str) -> float:
-        r = runner.invoke(app, ["predict", small, "--runs", "100", "--json", *extra])
+        r = runner.invoke(
+            app, ["predict", small, "--controller", "paper", "--runs", "100", "--json", *extra]
+        )
         assert r.exit_code == 0, r.output
         return json.loads(r.output)["stations"][-1]["p95_error_m"]
 
@@ -168,7 +170,9 @@ def test_a_prediction_for_the_calibrated_unit(calibrated, tmp_path):
     loose = tmp_path / "loose.json"
     loose.write_text(json.dumps(data), encoding="utf-8")
     assert last_p95("--calibration", str(loose)) > 1.2 * calibrated_p95
-    table = runner.invoke(app, ["predict", small, "--runs", "20", "--calibration", str(cal)])
+    table = runner.invoke(
+        app, ["predict", small, "--controller", "paper", "--runs", "20", "--calibration", str(cal)]
+    )
     assert table.exit_code == 0 and "of the unit of unit7.json" in table.output
     data["fit"]["parameters"]["gyro_scale"]["sigma"] = "small"
     loose.write_text(json.dumps(data), encoding="utf-8")

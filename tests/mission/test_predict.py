@@ -18,7 +18,9 @@ runner = CliRunner()
 
 
 def test_predict_json_has_the_documented_fields():
-    result = runner.invoke(app, ["predict", str(SMALL), "--runs", "60", "--json"])
+    result = runner.invoke(
+        app, ["predict", str(SMALL), "--controller", "paper", "--runs", "60", "--json"]
+    )
     assert result.exit_code == 0, result.output
     out = json.loads(result.output)
     assert out["runs"] == 60 and out["vehicle_steps_per_s"] > 0
@@ -31,7 +33,7 @@ def test_predict_json_has_the_documented_fields():
 
 
 def test_predict_table_and_a_refused_plan(tmp_path):
-    result = runner.invoke(app, ["predict", str(SMALL), "--runs", "30"])
+    result = runner.invoke(app, ["predict", str(SMALL), "--controller", "paper", "--runs", "30"])
     assert result.exit_code == 0 and "simulated missions" in result.output
     bad = tmp_path / "bad.yaml"
     bad.write_text(SMALL.read_text().replace("line: 2.0", "line: 20.0"))
@@ -158,7 +160,11 @@ route:
 def test_predict_gives_each_legs_chance_of_contact_and_validate_warns(tmp_path):
     path = tmp_path / "narrow.yaml"
     path.write_text(NARROW, encoding="utf-8")
-    out = json.loads(runner.invoke(app, ["predict", str(path), "--runs", "40", "--json"]).stdout)
+    out = json.loads(
+        runner.invoke(
+            app, ["predict", str(path), "--controller", "paper", "--runs", "40", "--json"]
+        ).stdout
+    )
     # The short first leg is clear; the long one is not, and names what is touched.
     (leg,) = out["contacts"]
     assert leg["line"] == 12 and leg["leg"] == "line +25 m" and 0.05 < leg["p_contact"] <= 1.0
