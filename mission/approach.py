@@ -51,6 +51,8 @@ class ApproachParams:
     # An estimated placement within this share of the plan's tolerance is left as it
     # is (see the module docstring).
     within_share: float = 0.2
+    # ...and never more than this: what a total station's millimetres can deliver.
+    within_max_m: float = 0.008
     attempts: int = 3  # manoeuvres at most, then the station is taken as it stands
     max_retrace_m: float = 1.5  # the cross-track law closes an offset over ~1 m
 
@@ -109,7 +111,7 @@ class StationApproach:
         """Manoeuvre until the estimate stands on the station (or the attempts are
         spent); the outcome of a move that did not end done, else done."""
         target = step.pose_after
-        within_m = self.params.within_share * self.plan.tolerance_m
+        within_m = min(self.params.within_share * self.plan.tolerance_m, self.params.within_max_m)
         status = self.link.status()
         for attempt in range(1, self.params.attempts + 1):
             if status.legs is not LegPosition.UP:

@@ -253,16 +253,27 @@ class PoseFilter:
         m[0] += c * f - s * lft
         m[1] += s * f + c * lft
         m[2] += step.dheading_rad - m[3] * step.gyro_dt_s
-        jac = np.eye(4)
-        jac[0, 2] = -s * f - c * lft
-        jac[1, 2] = c * f - s * lft
-        jac[2, 3] = -step.gyro_dt_s
-        rot = np.array([[c, -s], [s, c]])
-        q = np.zeros((4, 4))
-        q[:2, :2] = rot @ np.diag([step.var_forward, step.var_left]) @ rot.T
-        q[2, 2] = step.var_heading
-        q[3, 3] = self._p.bias_walk_var_radps2_per_s * dt_s
-        self._cov = jac @ cov @ jac.T + q
+        # P' = J P Jᵀ + Q with J the identity but for (0,2), (1,2) and (2,3): done as
+        # row then column operations (this runs every control period).
+        j02, j12, j23 = -s * f - c * lft, c * f - s * lft, -step.gyro_dt_s
+        cov = cov.copy()
+        if j02 or j12 or j23:  # at rest J is the identity (most periods of a mission)
+            cov[0] += j02 * cov[2]
+            cov[1] += j12 * cov[2]
+            cov[2] += j23 * cov[3]
+            cov[:, 0] += j02 * cov[:, 2]
+            cov[:, 1] += j12 * cov[:, 2]
+            cov[:, 2] += j23 * cov[:, 3]
+        # Q: the step's along and across variances turned into the site's frame.
+        vf, vl = step.var_forward, step.var_left
+        cov[0, 0] += c * c * vf + s * s * vl
+        cov[1, 1] += s * s * vf + c * c * vl
+        cross = c * s * (vf - vl)
+        cov[0, 1] += cross
+        cov[1, 0] += cross
+        cov[2, 2] += step.var_heading
+        cov[3, 3] += self._p.bias_walk_var_radps2_per_s * dt_s
+        self._cov = cov
         self._time_s = step.time_s
 
     def fuse(self, measurements: Sequence[Measurement]) -> list[FuseResult]:

@@ -213,3 +213,47 @@ def test_a_line_with_a_reference_holds_the_planned_line():
         pose=Pose(1.0, 0.2, 0.0), left_mps=0.05, right_mps=0.05, elapsed_s=3.0, dt_s=DT
     )
     assert orders is not None and orders.left_mps > orders.right_mps  # turning right
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.floats(min_value=-math.pi, max_value=math.pi),
+    st.floats(min_value=-0.01, max_value=0.01),
+    st.floats(min_value=-0.002, max_value=0.002),
+    st.floats(min_value=-0.01, max_value=0.01),
+    st.booleans(),
+    st.integers(0, 2**32 - 1),
+)
+def test_the_covariance_step_is_the_jacobians(heading, forward, left, dheading, curve, seed):
+    # The filter's in-place step against P' = J P Jᵀ + Q written out as matrices.
+    params = FusionParams()
+    filt = PoseFilter(params, Pose(1.0, 2.0, heading))
+    a = np.random.default_rng(seed).standard_normal((4, 4))
+    filt._cov = 1e-4 * (a @ a.T) + 1e-8 * np.eye(4)
+    before_cov, before = filt._cov.copy(), filt.pose
+    c, s = math.cos(heading), math.sin(heading)
+    after = Pose(
+        before.x_m + c * forward - s * left, before.y_m + s * forward + c * left, heading + dheading
+    )
+    filt.predict(before, after, DT, curve=curve)
+    f, lft = c * (after.x_m - before.x_m) + s * (after.y_m - before.y_m), left
+    jac = np.eye(4)
+    jac[0, 2], jac[1, 2] = -s * f - c * lft, c * f - s * lft
+    jac[2, 3] = -DT if curve else 0.0
+    turned, dist = abs(dheading), math.hypot(forward, left)
+    if curve:
+        var_f = var_l = params.curve_position_var_m2_per_rad * turned
+        var_h = params.curve_heading_var_rad2_per_rad * turned
+    else:
+        var_f = params.line_along_var_m2_per_m * dist
+        var_l = params.line_cross_var_m2_per_m * dist
+        var_h = params.line_heading_var_rad2_per_m * dist
+    rot = np.array([[c, -s], [s, c]])
+    q = np.zeros((4, 4))
+    q[:2, :2] = rot @ np.diag([var_f, var_l]) @ rot.T
+    q[2, 2] = var_h + params.heading_var_rad2_per_s * DT
+    q[3, 3] = params.bias_walk_var_radps2_per_s * DT
+    expected = jac @ before_cov @ jac.T + q
+    assert np.allclose(filt._cov, expected, rtol=1e-9, atol=1e-18)
+    major = math.sqrt(max(np.linalg.eigvalsh(filt._cov[:2, :2])))
+    assert filt.position_sigma_m == pytest.approx(major, rel=1e-9)

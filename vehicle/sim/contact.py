@@ -57,14 +57,27 @@ class SiteSolids:
         self._tree = shapely.STRtree(geometries)
         hl, hw = length_m / 2, width_m / 2
         self._corners = ((hl, hw), (-hl, hw), (-hl, -hw), (hl, -hw))
+        self.half_diagonal_m = math.hypot(hl, hw)
+
+    def _body(self, x_m: float, y_m: float, heading_rad: float) -> shapely.Polygon:
+        c, s = math.cos(heading_rad), math.sin(heading_rad)
+        return shapely.Polygon(
+            [(x_m + c * a - s * b, y_m + s * a + c * b) for a, b in self._corners]
+        )
+
+    def clear_m(self, x_m: float, y_m: float, heading_rad: float) -> float:
+        """How far the footprint at this pose stands from the nearest solid or the
+        boundary's ring (0 when touching): no point of it can reach one by moving less."""
+        _, distances = self._tree.query_nearest(
+            self._body(x_m, y_m, heading_rad), return_distance=True
+        )
+        return float(distances.min()) if len(distances) else math.inf
 
     def touching(self, x_m: float, y_m: float, heading_rad: float) -> str | None:
         """The name of what the footprint at this pose touches (the first in the
         site's order), or None when it stands clear; outside the boundary altogether
         counts as touching it."""
-        c, s = math.cos(heading_rad), math.sin(heading_rad)
-        corners = [(x_m + c * a - s * b, y_m + s * a + c * b) for a, b in self._corners]
-        body = shapely.Polygon(corners)
+        body = self._body(x_m, y_m, heading_rad)
         hits = self._tree.query(body, predicate="intersects")
         if len(hits):
             return self._names[int(min(hits))]

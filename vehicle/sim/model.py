@@ -152,6 +152,8 @@ class PhysicalVehicle:
         self.total_station = total_station
         self.site = site
         self.contact: str | None = None  # what the bumper touched; latched until placed
+        # Where the footprint was last found clear, and by how much (see _bump).
+        self._clear_at: tuple[SiteSolids, float, float, float, float] | None = None
         self._active: set[FaultKind] = set()
         self._frozen_counts: dict[str, int] = {}
         self._frozen_gyro: float | None = None
@@ -397,9 +399,21 @@ class PhysicalVehicle:
     def _bump(self) -> None:
         """A contact stops the vehicle where it touched (the bumper opens the circuit,
         the drives lose pressure): it moves no further until placed again."""
-        assert self.site is not None
-        touched = self.site.touching(self._x, self._y, self._heading)
-        if touched is not None:
+        site = self.site
+        assert site is not None
+        if self._clear_at is not None and self._clear_at[0] is site:
+            # A point of the body moves at most the centre's displacement plus the
+            # half diagonal times the turn: until that reaches the clearance last
+            # found, nothing can be touched (the same answer, without the query).
+            _, x0, y0, h0, clear = self._clear_at
+            moved = math.hypot(self._x - x0, self._y - y0)
+            if moved + site.half_diagonal_m * abs(self._heading - h0) < clear:
+                return
+        touched = site.touching(self._x, self._y, self._heading)
+        if touched is None:
+            clear = site.clear_m(self._x, self._y, self._heading)
+            self._clear_at = (site, self._x, self._y, self._heading, clear)
+        else:
             self.contact = touched
             self._wheel_speed = [0.0, 0.0]
             self._ground_speed = [0.0, 0.0]
