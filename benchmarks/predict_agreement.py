@@ -2,12 +2,23 @@
 
 For each plan: ``trackpilot predict`` over seeds 1..N (the units of those runs), and
 ``trackpilot run --seed k`` for k = 1..N in subprocesses (the full mission: executor,
-runtime, scalar controller core and physical vehicle). For every station the p95
-of its error (the true position against the estimated one, the run report's
-``error_m``), predicted and measured, and their ratio. Prints JSON. Goal (issue 8):
-every ratio within 0.8-1.2.
+runtime, scalar controller core and physical vehicle), with the same controller:
 
-    python benchmarks/predict_agreement.py [--seeds 100] [--jobs 2] [PLAN ...]
+- ``--controller paper``: the vectorised batch (``mission.predict.predict_plan``)
+  against runs of the paper's controller, the example plans (no checks);
+- ``--controller improved``: the missions themselves (``mission.predict_missions``,
+  one whole mission per unit) against runs of the improved controller, the example
+  plans or with ``--checked`` the bundled checked plans.
+
+For every station the p95 of its error (the true position against the estimated
+one, the run report's ``error_m``) and of its placement (the true position against
+the plan's), predicted and measured, and their ratios. The runs' reports give
+both to 0.1 mm; the improved prediction's units are rounded the same way before
+their p95 is taken, so that the comparison is of the same numbers. Prints JSON.
+Goal (issues 8 and 19): every ratio within 0.8-1.2.
+
+    python benchmarks/predict_agreement.py [--controller paper|improved] [--checked]
+        [--seeds 100] [--jobs 2] [PLAN ...]
 """
 
 from __future__ import annotations
@@ -22,52 +33,73 @@ from pathlib import Path
 
 import numpy as np
 
-from mission.plan import check_plan, compile_plan, load_plan
-from mission.plan.compile import WorkStep
-from mission.predict import predict_plan
+from mission.plan import check_plan, load_plan
+from mission.predict import Prediction, predict_plan
+from mission.predict_missions import predict_missions
 
 ROOT = Path(__file__).parents[1]
 
 
-def _run(plan: Path, seed: int, out: Path) -> dict:
+def _run(plan: Path, seed: int, out: Path, controller: str) -> dict:
     command = [sys.executable, "-m", "mission.cli", "run", str(plan), "--seed", str(seed)]
-    command += ["--no-record", "--json", "--out", str(out / f"s{seed}")]
+    command += ["--controller", controller, "--no-record", "--json", "--out", str(out / f"s{seed}")]
     done = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, check=False)
     return json.loads(done.stdout)
 
 
-def agreement(path: Path, seeds: int, jobs: int) -> dict:
+def _p95(values: list[float] | np.ndarray) -> float:
+    return float(np.quantile(values, 0.95)) if len(values) else float("nan")
+
+
+def _ratio(a: float, b: float) -> float:
+    return round(a / b, 3) if b > 0 else (1.0 if a == b else float("inf"))
+
+
+def agreement(path: Path, seeds: int, jobs: int, controller: str) -> dict:
     plan = load_plan(path).plan
     assert plan is not None
     checked = check_plan(plan)
-    prediction = predict_plan(plan, checked, runs=seeds, seed=1)
-    nominal = {
-        s.station.id: s.pose_after
-        for s in compile_plan(plan, checked.items)
-        if isinstance(s, WorkStep)
-    }
+    prediction: Prediction
+    if controller == "paper":
+        prediction = predict_plan(plan, checked, runs=seeds, seed=1)
+    else:
+        prediction = predict_missions(plan, checked, runs=seeds, seed=1, jobs=jobs)
     with tempfile.TemporaryDirectory() as tmp, cf.ThreadPoolExecutor(jobs) as pool:
-        reports = list(pool.map(lambda k: _run(path, k, Path(tmp)), range(1, seeds + 1)))
-    measured: dict[str, list[float]] = {sid: [] for sid in nominal}
+        reports = list(
+            pool.map(lambda k: _run(path, k, Path(tmp), controller), range(1, seeds + 1))
+        )
+    errors: dict[str, list[float]] = {s.id: [] for s in prediction.stations}
+    placements: dict[str, list[float]] = {s.id: [] for s in prediction.stations}
     for report in reports:
         for st in report["stations"]:
-            measured[st["id"]].append(st["error_m"])
+            if st.get("error_m") is not None:
+                errors[st["id"]].append(st["error_m"])
+                placements[st["id"]].append(st["placement_error_m"])
     rows = []
     for s in prediction.stations:
-        m95 = float(np.quantile(measured[s.id], 0.95))
+        predicted = s.p95_error_m
+        if controller == "improved":
+            predicted = _p95(np.round(np.hypot(*s.errors_m.T), 4))
+        m_error, m_place = _p95(errors[s.id]), _p95(placements[s.id])
         rows.append(
             {
                 "id": s.id,
-                "predicted_p95_mm": round(s.p95_error_m * 1000, 1),
-                "measured_p95_mm": round(m95 * 1000, 1),
-                "ratio": round(s.p95_error_m / m95, 3),
+                "predicted_p95_mm": round(predicted * 1000, 2),
+                "measured_p95_mm": round(m_error * 1000, 2),
+                "ratio": _ratio(predicted, m_error),
+                "predicted_placement_p95_mm": round(s.placement_p95_m * 1000, 1),
+                "measured_placement_p95_mm": round(m_place * 1000, 1),
+                "placement_ratio": _ratio(s.placement_p95_m, m_place),
             }
         )
-    ratios = [r["ratio"] for r in rows]
+    ratios = [r["ratio"] for r in rows] + [r["placement_ratio"] for r in rows]
     return {
         "plan": str(path.relative_to(ROOT)),
+        "controller": controller,
         "seeds": seeds,
         "completed_runs": sum(1 for r in reports if r.get("completed")),
+        "predicted_outcomes": prediction.outcomes or {"completed": seeds},
+        "prediction_s": round(prediction.seconds, 1),
         "stations": rows,
         "ratio_min": min(ratios),
         "ratio_max": max(ratios),
@@ -78,11 +110,17 @@ def agreement(path: Path, seeds: int, jobs: int) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("plans", nargs="*", type=Path)
+    parser.add_argument("--controller", choices=("paper", "improved"), default="paper")
+    parser.add_argument("--checked", action="store_true", help="plans/checked/*.yaml")
     parser.add_argument("--seeds", type=int, default=100)
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()
-    plans = [p.resolve() for p in args.plans] or sorted((ROOT / "plans").glob("*.yaml"))
-    print(json.dumps([agreement(p, args.seeds, args.jobs) for p in plans], indent=1))
+    if args.checked and args.controller == "paper":
+        parser.error("the paper's controller cannot run checked plans")
+    folder = ROOT / "plans" / "checked" if args.checked else ROOT / "plans"
+    plans = [p.resolve() for p in args.plans] or sorted(folder.glob("*.yaml"))
+    for plan in plans:
+        print(json.dumps(agreement(plan, args.seeds, args.jobs, args.controller)), flush=True)
 
 
 if __name__ == "__main__":
