@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing
+import os
 import signal
 import tempfile
 import time
@@ -34,13 +35,19 @@ from mission.plan.check import CheckResult
 from mission.plan.compile import Step, WorkStep, compile_plan
 from mission.plan.findings import Mark
 from mission.plan.model import Plan
-from mission.predict import CalibratedUnit, LegContact, Prediction, station_prediction
+from mission.predict import (
+    CalibratedUnit,
+    LegContact,
+    Prediction,
+    predict_plan,
+    station_prediction,
+)
 from mission.runfiles import RunMeta, start_run
 from mission.vehicles import open_simulated
 from vehicle.params import ControllerParams
 from vehicle.sim.profile import VehicleProfile
 
-__all__ = ["UnitOutcome", "predict_missions", "unit_mission"]
+__all__ = ["UnitOutcome", "predict_for", "predict_missions", "unit_mission"]
 
 Progress = Callable[[int, int], None]  # (missions done, missions in all)
 
@@ -214,6 +221,35 @@ def predict_missions(
         outcomes.sort(key=lambda o: o.seed)
     seconds = time.perf_counter() - began
     return summarise(plan, checked, outcomes, controller, total_station, seconds)
+
+
+def predict_for(
+    plan: Plan,
+    checked: CheckResult,
+    *,
+    controller: str,
+    runs: int,
+    seed: int = 1,
+    total_station: bool = False,
+    unit: CalibratedUnit | None = None,
+    jobs: int | None = None,
+    progress: Progress | None = None,
+) -> Prediction:
+    """The prediction for ``controller``: the batch for the paper's, the missions for
+    the improved one (``jobs`` processes, default one per CPU)."""
+    if controller == "paper":
+        return predict_plan(plan, checked, runs=runs, seed=seed, unit=unit)
+    return predict_missions(
+        plan,
+        checked,
+        runs=runs,
+        seed=seed,
+        controller=controller,
+        total_station=total_station,
+        unit=unit,
+        jobs=jobs or min(os.cpu_count() or 1, runs),
+        progress=progress,
+    )
 
 
 def summarise(

@@ -22,6 +22,7 @@ from mission.plan import (
 )
 from mission.plan.compile import LegsUpStep, WorkStep
 from mission.plan.svg import render_svg
+from mission.vehicles import CONTROLLERS
 from vehicle.pose import wrap_angle
 
 app = typer.Typer(help="Show and improve site plans.", no_args_is_help=True)
@@ -40,11 +41,20 @@ def validate(
             "desk estimate of each station's accuracy; 0: the desk estimate."
         ),
     ] = 0,
+    controller: Annotated[
+        str,
+        typer.Option(
+            help="With --predict: the controller core to predict, as `run --controller` "
+            "('improved' runs each mission whole; 'paper' is the fast batch).",
+        ),
+    ] = "improved",
 ) -> None:
     """Check a site plan: every error and warning at file:line:column, then a summary."""
+    if controller not in CONTROLLERS:
+        raise fail(f"--controller must be 'paper' or 'improved', not {controller!r}")
     loaded, checked = load_and_check(plan, desk_accuracy=not predict)
     if predict and checked is not None and loaded.plan is not None and checked.valid:
-        _use_prediction(loaded.plan, checked, predict)
+        _use_prediction(loaded.plan, checked, predict, controller)
     findings = checked.findings if checked is not None else loaded.findings
     summary = checked.summary if checked is not None else None
     valid = not any(f.severity == "error" for f in findings)
@@ -151,12 +161,24 @@ def show(
 CONTACT_WARNING_SHARE = 0.01  # a leg where 1 % of the simulated units touch is worth a warning
 
 
-def _use_prediction(p: Plan, checked: CheckResult, runs: int) -> None:
+def _use_prediction(p: Plan, checked: CheckResult, runs: int, controller: str) -> None:
     """The stations' accuracy warnings from the Monte Carlo prediction (the check was
     made without the desk estimate's)."""
-    from mission.predict import predict_plan
+    from mission.executor import missing_capability
+    from mission.predict_missions import predict_for
+    from mission.vehicles import controller_params
+    from vehicle.protocol import Capabilities
 
-    prediction = predict_plan(p, checked, runs=runs)
+    steps = compile_plan(p, checked.items)
+    missing = missing_capability(p.name, steps, Capabilities.of(controller_params(controller)))
+    if missing is not None:
+        raise fail(f"--predict: {missing}")
+    prediction = predict_for(p, checked, controller=controller, runs=runs)
+    how = (
+        "the paper's controller, driving on"
+        if controller == "paper"
+        else "the improved controller, stopped by its bumper"
+    )
     marks = {s.id: s.mark for s in p.stations}
     for s in prediction.stations:
         checked.predicted_error_m[s.id] = s.p95_error_m
@@ -166,9 +188,9 @@ def _use_prediction(p: Plan, checked: CheckResult, runs: int) -> None:
                     marks[s.id],
                     "warning",
                     f"station {s.id} may miss its ±{p.tolerance_m * 1000:.0f} mm tolerance: "
-                    f"in {runs} simulated missions {s.p_within_tolerance * 100:.0f} % were "
-                    f"within it, p95 error {s.p95_error_m * 1000:.0f} mm; add a landmark "
-                    "check or shorten the route to it",
+                    f"in {runs} simulated missions {s.p_within_tolerance * 100:.0f} % stood "
+                    f"within it, p95 placement {s.placement_p95_m * 1000:.0f} mm; add a "
+                    "landmark check or shorten the route to it",
                 )
             )
     for leg in prediction.legs:
@@ -178,9 +200,8 @@ def _use_prediction(p: Plan, checked: CheckResult, runs: int) -> None:
                     leg.mark,
                     "warning",
                     f"{leg.what}: in {runs} simulated missions {leg.p_contact * 100:.0f} % of "
-                    f"the units still clear before it touch {leg.touched} in it (the paper's "
-                    "controller, driving on); add a landmark check before it or route it "
-                    "with more clearance",
+                    f"the units that began it touch {leg.touched} in it ({how}); add a "
+                    "landmark check before it or route it with more clearance",
                 )
             )
     checked.findings.sort(key=lambda f: (f.line, f.column, f.severity))

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
 import time
 from concurrent.futures.process import BrokenProcessPool
@@ -21,7 +20,7 @@ from mission.cli.common import read_calibrated_unit as load_calibrated_unit
 from mission.executor import missing_capability
 from mission.plan import CheckResult, Plan
 from mission.plan.compile import compile_plan
-from mission.predict import CalibratedUnit, Prediction, predict_plan
+from mission.predict import CalibratedUnit, Prediction
 from mission.vehicles import CONTROLLERS, controller_params
 from vehicle.protocol import Capabilities
 
@@ -96,28 +95,28 @@ def predict(
     if missing is not None:
         raise fail(missing)
     unit = load_calibrated_unit(calibration)
-    if controller == "paper":
-        result = predict_plan(p, checked, runs=runs or BATCH_RUNS, seed=seed, unit=unit)
-    else:
-        result = _missions(p, checked, runs or MISSION_RUNS, seed, jobs, total_station, unit)
+    default = BATCH_RUNS if controller == "paper" else MISSION_RUNS
+    result = _predicted(p, checked, controller, runs or default, seed, jobs, total_station, unit)
     if as_json:
         typer.echo(json.dumps(result.to_json()))
         return
     _print(p.name, p.tolerance_m, result, calibration)
 
 
-def _missions(
+def _predicted(
     p: Plan,
     checked: CheckResult,
+    controller: str,
     runs: int,
     seed: int,
     jobs: int | None,
     total_station: bool,
     unit: CalibratedUnit | None,
 ) -> Prediction:
-    from mission.predict_missions import predict_missions
+    """The prediction, with its progress on a terminal; Ctrl-C and a dead worker
+    process as one-line errors."""
+    from mission.predict_missions import predict_for
 
-    jobs = jobs or min(os.cpu_count() or 1, runs)
     began = time.monotonic()
     shown = [0.0]
 
@@ -133,12 +132,12 @@ def _missions(
         sys.stderr.flush()
 
     try:
-        return predict_missions(
+        return predict_for(
             p,
             checked,
+            controller=controller,
             runs=runs,
             seed=seed,
-            controller="improved",
             total_station=total_station,
             unit=unit,
             jobs=jobs,

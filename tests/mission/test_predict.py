@@ -92,7 +92,9 @@ def test_prediction_agrees_with_runs_of_the_same_seeds(tmp_path):
 def test_validate_warns_from_the_prediction(tmp_path):
     tight = tmp_path / "tight.yaml"
     tight.write_text(SMALL.read_text().replace("tolerance: 0.20", "tolerance: 0.02"))
-    result = runner.invoke(app, ["validate", str(tight), "--predict", "100"])
+    result = runner.invoke(
+        app, ["validate", str(tight), "--predict", "100", "--controller", "paper"]
+    )
     assert result.exit_code == 0
     assert "simulated missions" in result.output
     desk = runner.invoke(app, ["validate", str(tight)])
@@ -170,7 +172,7 @@ def test_predict_gives_each_legs_chance_of_contact_and_validate_warns(tmp_path):
     assert leg["line"] == 12 and leg["leg"] == "line +25 m" and 0.05 < leg["p_contact"] <= 1.0
     assert leg["touched"] in ("the site boundary", "obstacle 'pallet'")
     assert out["p_contact"] == pytest.approx(leg["p_contact"], abs=1e-4)
-    result = runner.invoke(app, ["validate", str(path), "--predict", "40"])
+    result = runner.invoke(app, ["validate", str(path), "--predict", "40", "--controller", "paper"])
     assert result.exit_code == 0  # a warning, not an error: the plan itself is sound
     warning = next(line for line in result.output.splitlines() if ":12:" in line)
     assert "warning: line +25 m" in warning and "% of the units" in warning

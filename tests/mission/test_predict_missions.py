@@ -124,3 +124,27 @@ def test_predict_refuses_what_cannot_be_predicted(args, says):
 def test_the_paper_controller_cannot_predict_a_checked_plan():
     result = runner.invoke(app, ["predict", str(CHECKED), "--controller", "paper"])
     assert result.exit_code == 2 and "has landmark checks" in result.output
+
+
+def test_validate_warns_from_the_improved_controllers_missions(tmp_path):
+    tight = tmp_path / "tight.yaml"
+    tight.write_text(SMALL.read_text().replace("tolerance: 0.20", "tolerance: 0.004"))
+    result = runner.invoke(app, ["validate", str(tight), "--predict", "10", "--json"])
+    assert result.exit_code == 0, result.output
+    warned = {
+        f["message"].split()[1]
+        for f in json.loads(result.stdout)["findings"]
+        if "may miss" in f["message"]
+    }
+    plan = load_plan(tight).plan
+    predicted = predict_missions(plan, check_plan(plan), runs=10, jobs=1)
+    # The warnings are the missions' own: the stations under 95 % truly within.
+    assert warned == {s.id for s in predicted.stations if s.p_within_tolerance < 0.95}
+    assert warned  # 4 mm is tighter than dead reckoning over these legs
+
+
+def test_validate_predict_refuses_a_controller_that_cannot_run_the_plan(tmp_path):
+    result = runner.invoke(
+        app, ["validate", str(CHECKED), "--predict", "10", "--controller", "paper"]
+    )
+    assert result.exit_code == 2 and "has landmark checks" in result.output
