@@ -382,4 +382,7 @@ def predict_plan(
         seconds=seconds,
         legs=legs,
         p_contact=float(1.0 - clean.mean()),
+        real_time_factor=(
+            result.vehicle_steps * profile.period_s / seconds if seconds > 0 else 0.0
+        ),
     )

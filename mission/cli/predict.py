@@ -155,7 +155,10 @@ def _predicted(
 
 
 def _mm(value: float) -> str:
-    return "-" if math.isnan(value) else f"{value * 1000:.0f} mm"
+    if math.isnan(value):
+        return "-"
+    # Tenths below a centimetre: checked and tracked stations are known to those.
+    return f"{value * 1000:.1f} mm" if value < 0.01 else f"{value * 1000:.0f} mm"
 
 
 def _print(name: str, tolerance_m: float, result: Prediction, calibration: Path | None) -> None:
@@ -178,7 +181,7 @@ def _print(name: str, tolerance_m: float, result: Prediction, calibration: Path 
             s.id,
             _mm(s.p95_error_m),
             _mm(s.placement_p95_m),
-            "-" if math.isnan(s.a_m) else f"{s.a_m * 1000:.0f} × {s.b_m * 1000:.0f} mm",
+            "-" if math.isnan(s.a_m) else f"{_mm(s.a_m)[:-3]} × {_mm(s.b_m)}",
             "-" if math.isnan(s.angle_deg) else f"{s.angle_deg:.0f}°",
             f"{s.p_within_tolerance * 100:.0f} %",
         ]
@@ -206,14 +209,14 @@ def _print(name: str, tolerance_m: float, result: Prediction, calibration: Path 
     if not result.legs:
         _line("contact: none of the units touched the site")
         return
-    how = (
-        "driving on regardless"
+    how, began = (
+        ("driving on regardless", "still clear when it began")
         if result.controller == "paper"
-        else "each stopped by its bumper, as a run would be"
+        else ("each stopped by its bumper, as a run would be", "that began it")
     )
     _line(
         f"contact: {result.p_contact * 100:.0f} % of the units touch the site somewhere "
-        f"(true footprints, {how}); per leg, of the units that began it:"
+        f"(true footprints, {how}); per leg, of the units {began}:"
     )
     for leg in sorted(result.legs, key=lambda g: -g.p_contact)[:MAX_LEGS_SHOWN]:
         _line(
