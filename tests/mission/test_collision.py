@@ -18,13 +18,12 @@ from mission.robot import SimulatedRobot
 from mission.runfiles import RunDir, plan_hash, read_log
 from mission.tcp_link import TcpLink
 from mission.vehicles import controller_params, site_solids
+from tests.mission.test_tcp_link import simulated_server
 from vehicle import Controller, Line
 from vehicle.calibration import VehicleCalibration
 from vehicle.params import ControllerParams
 from vehicle.pose import Pose
 from vehicle.protocol import MAX_LINE_BYTES
-from vehicle.runtime import MonotonicClock, Runtime
-from vehicle.server import ServerConfig, VehicleServer
 from vehicle.sim.contact import SiteSolids, Solid, SolidsError
 from vehicle.sim.experiments import seeded_unit
 from vehicle.sim.model import PhysicalVehicle
@@ -207,17 +206,7 @@ def test_a_served_simulator_meets_the_site_the_run_sends(tmp_path):
     # names it.
     path = corridor(tmp_path)
     profile = replace(paper_profile(), left_effective_diameter_m=0.3 * 0.95)
-    vehicle = PhysicalVehicle(profile, np.random.default_rng(2), slack_engagement=(1, 1))
-    runtime = Runtime(
-        Controller(),
-        vehicle,
-        clock=MonotonicClock(20.0),
-        advance=vehicle.advance,
-        periods=vehicle.periods(),
-    )
-    server = VehicleServer(
-        runtime, ServerConfig(port=0, heartbeat_timeout_s=2.0), simulated=vehicle
-    )
+    server, runtime, vehicle = simulated_server(profile, heartbeat_timeout_s=2.0)
     runtime.start()
     server.start()
     try:

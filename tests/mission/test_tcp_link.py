@@ -26,10 +26,15 @@ from vehicle.status import State
 SECRET = b"correct horse battery staple"
 
 
-def simulated_server(**settings):
-    """A server (not started) of a simulated paper vehicle at 20x real time, with the
-    given ServerConfig settings and a 0.5 s heartbeat."""
-    vehicle = PhysicalVehicle(paper_profile(), np.random.default_rng(2), slack_engagement=(1, 1))
+def simulated_server(profile=None, **settings):
+    """A server (not started) of a simulated vehicle (the paper profile unless given) at
+    20x real time, with the
+    given ServerConfig settings; 1.5 s of heartbeat silence stops it unless given (a
+    loaded machine can starve a client's heartbeat thread for half a second)."""
+    settings.setdefault("heartbeat_timeout_s", 1.5)
+    vehicle = PhysicalVehicle(
+        profile or paper_profile(), np.random.default_rng(2), slack_engagement=(1, 1)
+    )
     runtime = Runtime(
         Controller(),
         vehicle,
@@ -39,7 +44,7 @@ def simulated_server(**settings):
     )
     server = VehicleServer(
         runtime,
-        ServerConfig(port=0, heartbeat_timeout_s=0.5, **settings),
+        ServerConfig(port=0, **settings),
         simulated=vehicle,
     )
     return server, runtime, vehicle
@@ -180,7 +185,7 @@ def test_heartbeat_loss_during_a_move_ramps_to_a_stop_and_holds(served):
     c.send({"type": "heartbeat", "seq": 1})
     c.send({"type": "command", "id": 1, "command": {"kind": "line", "distance_m": 5.0}})
     assert c.read_until("accepted")["id"] == 1
-    # No heartbeat at all: within the 0.5 s timeout (+ the ramp) the vehicle stops.
+    # No heartbeat at all: after the 1.5 s timeout (+ the ramp) the vehicle stops.
     deadline = time.monotonic() + 5.0
     while runtime.status.state.value == "moving" and time.monotonic() < deadline:
         time.sleep(0.02)
