@@ -4,6 +4,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -148,3 +149,25 @@ def test_validate_predict_refuses_a_controller_that_cannot_run_the_plan(tmp_path
         app, ["validate", str(CHECKED), "--predict", "10", "--controller", "paper"]
     )
     assert result.exit_code == 2 and "has landmark checks" in result.output
+
+
+def test_a_calibrated_units_missions_run_with_what_the_calibration_measured(small):
+    from dataclasses import replace
+
+    from mission.predict import CalibratedUnit
+    from mission.predict_missions import _calibrated
+    from vehicle.calibration import VehicleCalibration
+    from vehicle.params import ControllerParams
+    from vehicle.sim.profile import paper_profile
+
+    cal = replace(VehicleCalibration.of(ControllerParams()), left_wheel_diameter_m=0.301)
+    unit = CalibratedUnit(cal, {"right_wheel_diameter_m": 0.0002})
+    units = [paper_profile().sample_unit(np.random.default_rng(k)) for k in range(50)]
+    adjusted = [_calibrated(unit, seed)(u) for seed, u in enumerate(units)]
+    # What was measured without a spread is the unit's; with one, it varies by it.
+    assert {u.left_effective_diameter_m for u in adjusted} == {0.301}
+    rights = np.array([u.right_effective_diameter_m for u in adjusted])
+    assert abs(rights.mean() - cal.right_wheel_diameter_m) < 1e-4 and 1e-4 < rights.std() < 3e-4
+    plan, checked = small
+    prediction = predict_missions(plan, checked, runs=2, unit=unit)
+    assert prediction.outcomes == {"completed": 2}
