@@ -37,6 +37,20 @@ def landmark_check(
     after = link.status()
     if outcome.kind == "refused":
         return Outcome("fault", f"{what}: the vehicle refused the fix: {outcome.detail}", after)
+    used = max(0, len(measurements) - outcome.rejected)
+    if outcome.kind == "done" and outcome.rejected and 2 * used <= len(measurements):
+        # Most sightings were refused by the filter's gate: the estimate and the site
+        # disagree, and which is right cannot be told (one wrong landmark among good
+        # ones is left out; a majority is not). Driving on would be driving from a
+        # pose nobody knows.
+        log(event, landmarks=[lm.id for lm in landmarks], detail=outcome.detail, used=used)
+        return Outcome(
+            "integrity",
+            f"{what}: {outcome.rejected} of the {len(measurements)} measurements "
+            "disagreed with the estimate beyond the filter's gate: the vehicle is not "
+            "where it believes it is, or a landmark is not where the plan puts it",
+            after,
+        )
     log(
         event,
         landmarks=[lm.id for lm in landmarks],

@@ -82,6 +82,7 @@ class Outcome:
     detail: str
     status: LinkStatus | None = None
     robot: bool = False  # the robot, not the vehicle, ended it
+    rejected: int = 0  # measurements the filter's gate refused while it ran (a fix's)
 
 
 Progress = Callable[[LinkStatus], None]
@@ -152,12 +153,15 @@ def follow(
     started = link.status().time_s
     last_progress = -math.inf
     stop_sent = False
+    rejected = 0
     while True:
         if link.lost():
             return Outcome("link_lost", "the vehicle stopped answering", link.status())
         for event in link._events(command):
+            rejected += event.kind is EventKind.FIX_REJECTED
             if event.kind is EventKind.DONE and event.ours:
-                return Outcome("stopped" if stop_sent else "done", event.detail, link._settled())
+                ended: OutcomeKind = "stopped" if stop_sent else "done"
+                return Outcome(ended, event.detail, link._settled(), rejected=rejected)
             if event.kind in (EventKind.ESTOP, EventKind.FAULT):
                 # The status as it stands after the stop (the last broadcast may be older).
                 kind = "estop" if event.kind is EventKind.ESTOP else "fault"

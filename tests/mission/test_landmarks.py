@@ -9,7 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from mission.cli import app
-from mission.plan import check_plan, parse_plan
+from mission.plan import check_plan, compile_plan, parse_plan
 from mission.plan.landmarks import (
     SightingParams,
     check_covariance,
@@ -295,3 +295,34 @@ def test_the_bundled_checked_plans_are_valid():
         result = runner.invoke(app, ["validate", str(path)])
         assert result.exit_code == 0, (path, result.output)
         assert "- check:" in path.read_text(encoding="utf-8")
+
+
+def test_a_check_that_contradicts_the_estimate_stops_the_run(tmp_path):
+    # The vehicle stands 0.3 m beside the start the plan gives (and its estimate
+    # believes, to a few millimetres): every sighting at the check disagrees with the
+    # estimate beyond the gate. Driving on would be driving from an unknown pose.
+    from mission.executor import Executor, StopCause
+    from mission.robot import SimulatedRobot
+    from mission.runfiles import RunDir, read_log
+    from mission.vehicles import simulated_link
+    from vehicle.pose import Pose
+
+    text = room("  - check: {landmarks: [M1, south, west]}\n")
+    plan = parse_plan(text).plan
+    checked = check_plan(plan)
+    start = plan.start.pose
+    link = simulated_link(
+        1, Pose(start.x_m, start.y_m + 0.3, start.heading_rad), controller="improved"
+    )
+    (tmp_path / "run").mkdir()
+    run = RunDir(tmp_path / "run")
+    robot = SimulatedRobot(run.robot_journal, frozenset())
+    report = Executor(
+        plan, "", compile_plan(plan, checked.items), link, robot, run, hold_line=True
+    ).run_mission()
+    assert report.cause is StopCause.INTEGRITY, report.reason
+    # The west face agrees (the error is along it); the south face and the mark do not.
+    assert "2 of the 3 measurements" in report.reason and "filter's gate" in report.reason
+    assert not any(s.work == "done" for s in report.stations)  # nothing worked from it
+    checks = [r for r in read_log(run.log_path) if r["event"] == "check"]
+    assert checks[-1]["used"] == 1
