@@ -57,6 +57,7 @@ def landmark_check(
         before=[round(status.x_m, 4), round(status.y_m, 4)],
         after=[round(after.x_m, 4), round(after.y_m, 4)],
         moved_mm=round(1000 * math.hypot(after.x_m - status.x_m, after.y_m - status.y_m), 1),
+        used=used,
         detail=outcome.detail,
     )
     return outcome
