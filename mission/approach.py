@@ -113,6 +113,10 @@ class StationApproach:
         target = step.pose_after
         within_m = min(self.params.within_share * self.plan.tolerance_m, self.params.within_max_m)
         status = self.link.status()
+        # Where the drive in aims, across the station's line: a unit's manoeuvre
+        # leaves much the same offset each time (its curvature against the
+        # cross-track law over one retrace), so what one left is aimed off the next.
+        aim_left_m = 0.0
         for attempt in range(1, self.params.attempts + 1):
             if status.legs is not LegPosition.UP:
                 break
@@ -132,15 +136,18 @@ class StationApproach:
                 station=step.station.id,
                 attempt=attempt,
                 retrace_m=round(retrace, 3),
+                aim_mm=round(1000 * aim_left_m, 1),
                 **_mm(along, lateral),
             )
-            outcome = self._drive(target, sign * retrace)
+            outcome = self._drive(_beside(target, aim_left_m), sign * retrace)
             if outcome is None and self.recheck is not None:
                 outcome = self.recheck()
                 outcome = None if outcome.kind == "done" else outcome
             if outcome is not None:
                 return outcome
             status = self.link.status()
+            if retrace:
+                aim_left_m += _offsets(target, status)[1]
         return Outcome("done", "on the station", status)
 
     def _drive(self, target: Pose, retrace: float) -> Outcome | None:
@@ -156,6 +163,12 @@ class StationApproach:
             if outcome.kind != "done":
                 return outcome
         return None
+
+
+def _beside(target: Pose, left_m: float) -> Pose:
+    """``target`` moved ``left_m`` to its left (across its heading)."""
+    c, s = math.cos(target.heading_rad), math.sin(target.heading_rad)
+    return Pose(target.x_m - left_m * s, target.y_m + left_m * c, target.heading_rad)
 
 
 def _offsets(target: Pose, status: LinkStatus) -> tuple[float, float]:
