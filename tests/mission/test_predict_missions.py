@@ -86,7 +86,7 @@ def test_stopped_units_leave_their_stations_unreached_and_name_the_leg(small):
     assert json.loads(json.dumps(nobody.to_json(), allow_nan=False)) is not None
 
 
-def test_predict_improved_with_checks_and_the_total_station(tmp_path):
+def test_predict_improved_with_checks(tmp_path):
     checked = tmp_path / "checked.yaml"
     text = room("  - check: {landmarks: [M1, south, west]}\n").replace(
         "  - station: {id: S2, at: [7, 2]}\n",
@@ -101,12 +101,18 @@ def test_predict_improved_with_checks_and_the_total_station(tmp_path):
         # The checks' sightings through the filter: millimetres, not the batch's metres.
         assert s["p95_error_m"] <= 0.005 and s["placement_p95_m"] <= 0.03
         assert s["p_reached"] == 1.0
-    tracked = runner.invoke(
-        app, ["predict", str(SMALL), "--runs", "10", "--total-station", "--jobs", "1"]
-    )
-    assert tracked.exit_code == 0, tracked.output
-    assert "with the improved controller and a total station" in tracked.output
-    assert "placement p95" in tracked.output and "× real time" in tracked.output
+    table = runner.invoke(app, ["predict", str(SMALL), "--runs", "10", "--jobs", "1"])
+    assert table.exit_code == 0 and "with the improved controller," in table.output
+    assert "placement p95" in table.output and "× real time" in table.output
+
+
+def test_predict_with_the_total_station(small):
+    plan, checked = small
+    tracked = predict_missions(plan, checked, runs=3, total_station=True)
+    assert tracked.total_station and tracked.to_json()["total_station"] is True
+    for s in tracked.stations:
+        # Fixes every period: the estimate to about a millimetre all the way.
+        assert s.p95_error_m <= 0.002, s.id
 
 
 @pytest.mark.parametrize(
