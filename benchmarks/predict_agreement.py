@@ -10,7 +10,10 @@ runtime, scalar controller core and physical vehicle), with the same controller:
   one whole mission per unit) against runs of the improved controller, the example
   plans or with ``--checked`` the bundled checked plans.
 
-For every station the p95 of its error (the true position against the estimated
+Runs of the paper's controller can stop before a station (the integrity watch:
+that controller cannot check), while the batch drives every unit on; a station is
+compared where at least 20 runs reached it, over those runs. For every station the
+p95 of its error (the true position against the estimated
 one, the run report's ``error_m``) and of its placement (the true position against
 the plan's), predicted and measured, and their ratios. The runs' reports give
 both to 0.1 mm; the improved prediction's units are rounded the same way before
@@ -38,6 +41,9 @@ from mission.predict import Prediction, predict_plan
 from mission.predict_missions import predict_missions
 
 ROOT = Path(__file__).parents[1]
+# A station is compared where at least this many runs reached it (a p95 of fewer
+# is its largest value, or next to it).
+MIN_REACHED = 20
 
 
 def _run(plan: Path, seed: int, out: Path, controller: str) -> dict:
@@ -75,8 +81,14 @@ def agreement(path: Path, seeds: int, jobs: int, controller: str) -> dict:
             if st.get("error_m") is not None:
                 errors[st["id"]].append(st["error_m"])
                 placements[st["id"]].append(st["placement_error_m"])
-    rows = []
+    rows: list[dict] = []
     for s in prediction.stations:
+        reached = len(errors[s.id])
+        if reached < MIN_REACHED:
+            # The runs stopped before it (the paper's controller cannot check when its
+            # uncertainty outgrows the room; the batch drives on): nothing to compare.
+            rows.append({"id": s.id, "runs_reached": reached})
+            continue
         predicted = s.p95_error_m
         if controller == "improved":
             predicted = _p95(np.round(np.hypot(*s.errors_m.T), 4))
@@ -84,6 +96,7 @@ def agreement(path: Path, seeds: int, jobs: int, controller: str) -> dict:
         rows.append(
             {
                 "id": s.id,
+                "runs_reached": reached,
                 "predicted_p95_mm": round(predicted * 1000, 2),
                 "measured_p95_mm": round(m_error * 1000, 2),
                 "ratio": _ratio(predicted, m_error),
@@ -92,7 +105,8 @@ def agreement(path: Path, seeds: int, jobs: int, controller: str) -> dict:
                 "placement_ratio": _ratio(s.placement_p95_m, m_place),
             }
         )
-    ratios = [r["ratio"] for r in rows] + [r["placement_ratio"] for r in rows]
+    compared = [r for r in rows if "ratio" in r]
+    ratios = [r["ratio"] for r in compared] + [r["placement_ratio"] for r in compared]
     return {
         "plan": str(path.relative_to(ROOT)),
         "controller": controller,
@@ -101,9 +115,10 @@ def agreement(path: Path, seeds: int, jobs: int, controller: str) -> dict:
         "predicted_outcomes": prediction.outcomes or {"completed": seeds},
         "prediction_s": round(prediction.seconds, 1),
         "stations": rows,
-        "ratio_min": min(ratios),
-        "ratio_max": max(ratios),
-        "within_20_percent": all(0.8 <= r <= 1.2 for r in ratios),
+        "stations_compared": len(compared),
+        "ratio_min": min(ratios, default=None),
+        "ratio_max": max(ratios, default=None),
+        "within_20_percent": bool(ratios) and all(0.8 <= r <= 1.2 for r in ratios),
     }
 
 
