@@ -12,7 +12,7 @@ runtime, scalar controller core and physical vehicle), with the same controller:
 
 Runs of the paper's controller can stop before a station (the integrity watch:
 that controller cannot check), while the batch drives every unit on; a station is
-compared where at least 20 runs reached it, over those runs. For every station the
+compared where at least 20 runs reached it, over those runs' units in both. For every station the
 p95 of its error (the true position against the estimated
 one, the run report's ``error_m``) and of its placement (the true position against
 the plan's), predicted and measured, and their ratios. The runs' reports give
@@ -76,11 +76,13 @@ def agreement(path: Path, seeds: int, jobs: int, controller: str) -> dict:
         )
     errors: dict[str, list[float]] = {s.id: [] for s in prediction.stations}
     placements: dict[str, list[float]] = {s.id: [] for s in prediction.stations}
-    for report in reports:
+    reached_by: dict[str, list[int]] = {s.id: [] for s in prediction.stations}
+    for k, report in enumerate(reports):
         for st in report["stations"]:
             if st.get("error_m") is not None:
                 errors[st["id"]].append(st["error_m"])
                 placements[st["id"]].append(st["placement_error_m"])
+                reached_by[st["id"]].append(k)
     rows: list[dict] = []
     for s in prediction.stations:
         reached = len(errors[s.id])
@@ -89,9 +91,16 @@ def agreement(path: Path, seeds: int, jobs: int, controller: str) -> dict:
             # uncertainty outgrows the room; the batch drives on): nothing to compare.
             rows.append({"id": s.id, "runs_reached": reached})
             continue
-        predicted = s.p95_error_m
+        # The same units: those whose runs got there (a run that stopped before it
+        # was the worse units', which the batch drove on).
+        units = reached_by[s.id] if controller == "paper" else list(range(len(s.errors_m)))
+        radial = np.hypot(*s.errors_m[units].T)
+        assert s.placements_m is not None
+        placed = s.placements_m[units]
         if controller == "improved":
-            predicted = _p95(np.round(np.hypot(*s.errors_m.T), 4))
+            # The runs' reports give 0.1 mm: the same numbers, rounded the same way.
+            radial, placed = np.round(radial, 4), np.round(placed, 4)
+        predicted, predicted_place = _p95(radial), _p95(placed)
         m_error, m_place = _p95(errors[s.id]), _p95(placements[s.id])
         rows.append(
             {
@@ -100,9 +109,9 @@ def agreement(path: Path, seeds: int, jobs: int, controller: str) -> dict:
                 "predicted_p95_mm": round(predicted * 1000, 2),
                 "measured_p95_mm": round(m_error * 1000, 2),
                 "ratio": _ratio(predicted, m_error),
-                "predicted_placement_p95_mm": round(s.placement_p95_m * 1000, 1),
+                "predicted_placement_p95_mm": round(predicted_place * 1000, 1),
                 "measured_placement_p95_mm": round(m_place * 1000, 1),
-                "placement_ratio": _ratio(s.placement_p95_m, m_place),
+                "placement_ratio": _ratio(predicted_place, m_place),
             }
         )
     compared = [r for r in rows if "ratio" in r]

@@ -108,6 +108,7 @@ class StationPrediction:
     errors_m: np.ndarray  # (N, 2): true minus estimated position
     placement_p95_m: float = 0.0  # p95 of the true position's distance from the plan
     p_reached: float = 1.0  # the share of units that got to it (missions can stop)
+    placements_m: np.ndarray | None = None  # (N,): each unit's distance from the plan
 
     def ellipse(self) -> tuple[float, float, float, float, float]:
         """For drawing: centre x, y (the planned position plus the mean error); a, b;
@@ -204,7 +205,7 @@ def station_prediction(
     if len(errors) == 0:
         nan = float("nan")
         return StationPrediction(
-            sid, planned_xy, nan, (nan, nan), nan, nan, 0.0, 0.0, errors, nan, p_reached
+            sid, planned_xy, nan, (nan, nan), nan, nan, 0.0, 0.0, errors, nan, p_reached, placement
         )
     radial = np.hypot(errors[:, 0], errors[:, 1])
     a, b, angle = _ellipse(errors)
@@ -223,6 +224,7 @@ def station_prediction(
         errors_m=errors,
         placement_p95_m=float(np.quantile(placement, 0.95)),
         p_reached=p_reached,
+        placements_m=placement,
     )
 
 
