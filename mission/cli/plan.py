@@ -172,7 +172,10 @@ def _use_prediction(p: Plan, checked: CheckResult, runs: int, controller: str) -
     steps = compile_plan(p, checked.items)
     missing = missing_capability(p.name, steps, Capabilities.of(controller_params(controller)))
     if missing is not None:
-        raise fail(f"--predict: {missing}")
+        raise fail(
+            f"--predict: {p.name!r} has landmark checks, which the paper's controller "
+            "cannot fuse (neither can it run the plan): use --controller improved"
+        )
     prediction = predict_for(p, checked, controller=controller, runs=runs)
     how = (
         "the paper's controller, driving on"

@@ -93,7 +93,11 @@ def predict(
         p.name, compile_plan(p, checked.items), Capabilities.of(controller_params(controller))
     )
     if missing is not None:
-        raise fail(missing)
+        # The run's words name run's options; here the choice is predict's.
+        raise fail(
+            f"{p.name!r} has landmark checks, which the paper's controller cannot fuse "
+            "(neither can it run the plan): predict it with --controller improved"
+        )
     unit = load_calibrated_unit(calibration)
     default = BATCH_RUNS if controller == "paper" else MISSION_RUNS
     result = _predicted(p, checked, controller, runs or default, seed, jobs, total_station, unit)
