@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import tempfile
 import time
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -150,6 +151,13 @@ def _predicted(
     except KeyboardInterrupt:
         say("\nerror: prediction interrupted; nothing was written")
         raise typer.Exit(ExitCode.INTERRUPTED) from None
+    except OSError as exc:
+        # Each mission keeps its run files in a temporary directory while it runs.
+        raise fail(
+            f"a simulated mission could not keep its files ({exc.strerror or exc}): free "
+            f"space in {tempfile.gettempdir()}, or point TMPDIR at a disk that has it",
+            ExitCode.FAILED,
+        ) from None
     except BrokenProcessPool as exc:
         raise fail(
             f"a prediction worker process died ({exc}); try --jobs 1, or fewer --runs if "

@@ -177,3 +177,17 @@ def test_a_calibrated_units_missions_run_with_what_the_calibration_measured(smal
     plan, checked = small
     prediction = predict_missions(plan, checked, runs=2, unit=unit)
     assert prediction.outcomes == {"completed": 2}
+
+
+def test_predict_says_what_to_do_when_a_mission_cannot_keep_its_files(monkeypatch):
+    import errno
+
+    import mission.predict_missions as missions
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(missions, "predict_for", full)
+    result = runner.invoke(app, ["predict", str(SMALL), "--runs", "10"])
+    assert result.exit_code == 1 and "No space left on device" in result.output
+    assert "TMPDIR" in result.output and "Traceback" not in result.output
