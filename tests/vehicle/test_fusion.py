@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vehicle.commands import Fix, Line
-from vehicle.fusion import FaceSighting, MarkSighting, PoseFilter, PositionFix
+from vehicle.fusion import FaceSighting, MarkSighting, PoseFilter, PositionFix, _Step
 from vehicle.motion import LinearMove
 from vehicle.params import ControllerParams, FusionParams, LinearMoveParams, improved_params
 from vehicle.pose import Pose
@@ -220,38 +220,28 @@ def test_a_line_with_a_reference_holds_the_planned_line():
     st.floats(min_value=-math.pi, max_value=math.pi),
     st.floats(min_value=-0.01, max_value=0.01),
     st.floats(min_value=-0.002, max_value=0.002),
-    st.floats(min_value=-0.01, max_value=0.01),
-    st.booleans(),
+    st.sampled_from([0.0, DT]),
     st.integers(0, 2**32 - 1),
 )
-def test_the_covariance_step_is_the_jacobians(heading, forward, left, dheading, curve, seed):
-    # The filter's in-place step against P' = J P Jᵀ + Q written out as matrices.
+def test_the_covariance_step_is_the_jacobians(heading, forward, left, gyro_dt, seed):
+    # The filter's in-place step against P' = J P Jᵀ + Q written out as matrices, for
+    # a step of random variances (what predict makes of a move is not the question).
     params = FusionParams()
     filt = PoseFilter(params, Pose(1.0, 2.0, heading))
-    a = np.random.default_rng(seed).standard_normal((4, 4))
+    rng = np.random.default_rng(seed)
+    a = rng.standard_normal((4, 4))
     filt._cov = 1e-4 * (a @ a.T) + 1e-8 * np.eye(4)
-    before_cov, before = filt._cov.copy(), filt.pose
+    before_cov = filt._cov.copy()
+    var_f, var_l, var_h = 1e-6 * rng.random(3)
+    filt._apply(_Step(DT, forward, left, 0.001, gyro_dt, var_f, var_l, var_h), DT)
     c, s = math.cos(heading), math.sin(heading)
-    after = Pose(
-        before.x_m + c * forward - s * left, before.y_m + s * forward + c * left, heading + dheading
-    )
-    filt.predict(before, after, DT, curve=curve)
-    f, lft = c * (after.x_m - before.x_m) + s * (after.y_m - before.y_m), left
     jac = np.eye(4)
-    jac[0, 2], jac[1, 2] = -s * f - c * lft, c * f - s * lft
-    jac[2, 3] = -DT if curve else 0.0
-    turned, dist = abs(dheading), math.hypot(forward, left)
-    if curve:
-        var_f = var_l = params.curve_position_var_m2_per_rad * turned
-        var_h = params.curve_heading_var_rad2_per_rad * turned
-    else:
-        var_f = params.line_along_var_m2_per_m * dist
-        var_l = params.line_cross_var_m2_per_m * dist
-        var_h = params.line_heading_var_rad2_per_m * dist
+    jac[0, 2], jac[1, 2] = -s * forward - c * left, c * forward - s * left
+    jac[2, 3] = -gyro_dt
     rot = np.array([[c, -s], [s, c]])
     q = np.zeros((4, 4))
     q[:2, :2] = rot @ np.diag([var_f, var_l]) @ rot.T
-    q[2, 2] = var_h + params.heading_var_rad2_per_s * DT
+    q[2, 2] = var_h
     q[3, 3] = params.bias_walk_var_radps2_per_s * DT
     expected = jac @ before_cov @ jac.T + q
     assert np.allclose(filt._cov, expected, rtol=1e-9, atol=1e-18)
