@@ -52,12 +52,6 @@ class MissionRun:
     fail_stations: frozenset[str] = field(default_factory=frozenset)
 
 
-def item_clearances(checked: CheckResult) -> dict[int, float | None]:
-    """Each route item's least clearance, by the item's index (the executor's watch)."""
-    pairs = zip(checked.items, checked.item_clearance_m, strict=True)
-    return {g.item.index: c for g, c in pairs}
-
-
 def carry_out(
     run: MissionRun,
     *,
@@ -96,10 +90,7 @@ def carry_out(
         should_stop=should_stop,
         progress=progress,
         hold_line=run.link.holds_line,
-        clearance_m={
-            g.item.index: c
-            for g, c in zip(run.checked.items, run.checked.item_clearance_m, strict=True)
-        },
+        clearance_m=run.checked.clearance_by_item(),
     )
     odometry = _odometry(run.link, run.meta)
     _observe_stations(executor, run.plan, recorder, odometry)

@@ -79,6 +79,7 @@ class UnitOutcome:
 class _Job:
     plan: Plan
     checked: CheckResult
+    steps: list[Step]  # compiled once, for every unit
     controller: str
     total_station: bool
     unit: CalibratedUnit | None
@@ -87,7 +88,7 @@ class _Job:
 def unit_mission(job: _Job, seed: int) -> UnitOutcome:
     """The mission of ``trackpilot run --seed SEED`` in this process, its files in a
     temporary directory (nothing recorded), reduced to what a prediction uses."""
-    steps = compile_plan(job.plan, job.checked.items)
+    steps = job.steps
     meta = RunMeta(
         plan_file="",
         plan_hash="",
@@ -194,7 +195,7 @@ def predict_missions(
 ) -> Prediction:
     """Each station's error and placement over the missions of seeds ``seed`` ..
     ``seed + runs - 1``, run in ``jobs`` processes (1: in this one)."""
-    job = _Job(plan, checked, controller, total_station, unit)
+    job = _Job(plan, checked, compile_plan(plan, checked.items), controller, total_station, unit)
     seeds = range(seed, seed + runs)
     began = time.perf_counter()
     outcomes: list[UnitOutcome] = []

@@ -110,9 +110,7 @@ def show(
         raise fail(f"{plan} does not load; fix the errors above (trackpilot validate)", 1)
     p = loaded.plan
     steps = compile_plan(p, checked.items)
-    clearance = {
-        g.item.index: c for g, c in zip(checked.items, checked.item_clearance_m, strict=True)
-    }
+    clearance = checked.clearance_by_item()
     table = Table(title=f"{p.name} ({plan})", box=box.SIMPLE_HEAD, pad_edge=False)
     table.add_column("#", justify="right", no_wrap=True)
     table.add_column("line", justify="right", no_wrap=True)

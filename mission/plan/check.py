@@ -97,6 +97,12 @@ class CheckResult:
     def valid(self) -> bool:
         return not any(f.severity == "error" for f in self.findings)
 
+    def clearance_by_item(self) -> dict[int, float | None]:
+        """Each route item's least clearance, by the item's index (the executor's
+        integrity watch, the plan's table)."""
+        pairs = zip(self.items, self.item_clearance_m, strict=True)
+        return {g.item.index: c for g, c in pairs}
+
 
 def _polygon_findings(
     coords: tuple[tuple[float, float], ...], mark: Mark, what: str
