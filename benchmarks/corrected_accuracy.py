@@ -5,7 +5,7 @@ subprocesses (the full mission on the simulated vehicle), in one of two modes:
 
 - ``checks``: the bundled plans with landmark checks, ``plans/checked/*.yaml``
   (made by ``trackpilot plan optimise PLAN --accuracy --within 0.005``);
-- ``total-station``: the example plans, ``plans/*.yaml``, with ``--total-station``.
+- ``total-station``: the example plans, ``plans/*.yaml``, with ``--total-station sim``.
 
 For every station: the p95 over the seeds of its error (the run report's
 ``error_m``: where the vehicle is against where it believes it is, which the robot's
@@ -39,7 +39,7 @@ def _run(plan: Path, seed: int, out: Path, total_station: bool) -> dict:
     command = [sys.executable, "-m", "mission.cli", "run", str(plan), "--seed", str(seed)]
     command += ["--controller", "improved", "--no-record", "--json", "--out", str(out / f"s{seed}")]
     if total_station:
-        command.append("--total-station")
+        command += ["--total-station", "sim"]
     done = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, check=False)
     return json.loads(done.stdout)
 

@@ -36,6 +36,7 @@ from mission.moves import command_for
 from mission.plan.compile import (
     CheckStep,
     LegsDownStep,
+    LegsUpStep,
     LineStep,
     SetPoseStep,
     Step,
@@ -43,8 +44,9 @@ from mission.plan.compile import (
     WorkStep,
 )
 from mission.plan.model import Plan
-from mission.robot import RobotLink, WorkOrder
+from mission.robot import RobotLink
 from mission.runfiles import Checkpoint, RunDir, free_bytes, is_disk_full
+from mission.work import StationWork, robot_holds
 from vehicle import LegsUp
 from vehicle.legs import LegPosition
 from vehicle.pose import wrap_angle
@@ -385,6 +387,8 @@ class Executor:
     # without it moves are not watched.
     clearance_m: dict[int, float | None] | None = None
     integrity: IntegrityParams = field(default_factory=IntegrityParams)
+    # Why the estimate is no longer to be trusted (the total station disagrees), or None.
+    alarm: Callable[[], str | None] | None = None
     _at: int = field(default=0, init=False, repr=False)  # the step under way
 
     def _log(self, event: str, **data: Any) -> None:
@@ -392,6 +396,8 @@ class Executor:
         self.run.log(record)
         if self.on_record is not None:
             self.on_record(record)
+
+    log = _log  # for the run's other writers (the total station's feed)
 
     def _checkpoint(
         self, next_step: int, results: dict[str, StationResult], started_s: float
@@ -534,10 +540,17 @@ class Executor:
         self, step: Step, results: dict[str, StationResult], *, resumed: bool
     ) -> Outcome:
         """One step: the robot's (work, check), or a vehicle command followed to its end."""
+        why = self.alarm() if self.alarm is not None else None
+        if why is not None:
+            return Outcome("integrity", why, self.link.status())
         if isinstance(step, WorkStep):
             return self._work(step, results)
         if isinstance(step, CheckStep):
             return self._check(step)
+        if isinstance(step, LegsDownStep | LegsUpStep | LineStep | TurnStep):
+            held = robot_holds(self.link, self.robot, self._log, self.should_stop)
+            if held is not None:
+                return held
         if isinstance(step, LegsDownStep) and self.hold_line and self.approach is not None:
             outcome = self._approach(step, self.approach)
             if outcome.kind != "done":
@@ -594,63 +607,15 @@ class Executor:
         result = results.setdefault(station.id, StationResult(station.id))
         result.planned = (step.pose_after.x_m, step.pose_after.y_m)
         result.tolerance_m = self.plan.tolerance_m
-        status = self.link.status()
-        if status.legs is not LegPosition.DOWN:
-            return Outcome(
-                "fault",
-                f"station {station.id}: legs are {status.legs.value}, not down: "
-                "the robot may not work",
-                status,
-            )
-        if self.robot.finished(station.id):
-            # Resumed after a kill during work that the robot had in fact completed.
-            self._log("work_already_done", station=station.id)
-            result.work = "done"
-            self._measure(result, status)
-            return Outcome("done", "already done", status)
-        order = WorkOrder(
-            station.id, station.work, station.duration_s, status.x_m, status.y_m, status.heading_rad
-        )
-        self.robot.start(order, status.time_s)
-        self._log("work_start", station=station.id, work=station.work)
-        self._measure(result, status)
-        started = status.time_s
-        timeout = self.robot_timeout_s(station.duration_s)
-        while True:
-            state = self.robot.poll(self.link.status().time_s)
-            if state == "done":
-                result.work = "done"
-                result.time_s = self.link.status().time_s - started
-                self._log("work_done", station=station.id)
-                return Outcome("done", "work done", self.link.status())
-            if state == "failed" or self.link.status().time_s - started > timeout:
-                why = (
-                    "robot reported a failure"
-                    if state == "failed"
-                    else f"robot did not finish within {timeout:.0f} s"
-                )
-                self._log("work_failed", station=station.id, reason=why)
-                result.time_s = self.link.status().time_s - started
-                result.work = "failed"
-                if self.skip_failed:
-                    return Outcome("done", why, self.link.status())
-                return Outcome(
-                    "failed", f"station {station.id}: {why}", self.link.status(), robot=True
-                )
-            if self.should_stop():
-                result.work = "interrupted"
-                result.time_s = self.link.status().time_s - started
-                return Outcome("stopped", "stopped by the operator during work", self.link.status())
-            status = self.link.wait(min(1.0, max(0.05, station.duration_s / 20)))
-            if self.link.lost():
-                # The vehicle's time stands still without it: the robot's clock too.
-                return Outcome("link_lost", "the vehicle stopped answering during work", status)
-            if status.state in (State.ESTOPPED, State.FAULT):
-                return Outcome(
-                    "estop" if status.state is State.ESTOPPED else "fault",
-                    f"vehicle {status.state.value} during work",
-                    status,
-                )
+        return StationWork(
+            self.link,
+            self.robot,
+            self._log,
+            self.should_stop,
+            self.robot_timeout_s(station.duration_s),
+            self.skip_failed,
+            measure=lambda status: self._measure(result, status),
+        ).run(station, result)
 
     def _check(self, step: CheckStep) -> Outcome:
         """The robot sights the check's landmarks; the vehicle fuses what it measured."""

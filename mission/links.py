@@ -219,6 +219,22 @@ class VehicleLink(Protocol):
         """Let ``seconds`` of the vehicle's time pass (while the robot works)."""
         ...
 
+    def send(self, command: Command) -> str | None:
+        """Submit a command without following it (a total station's fix)."""
+        ...
+
+    def vehicle_time_now(self) -> float:
+        """The vehicle's time now, as well as this side can tell (its clock)."""
+        ...
+
+    # Called while the link follows a command or waits (the total station's feed).
+    pump: Callable[[], None] | None
+
+    @property
+    def rate(self) -> float:
+        """Vehicle seconds per second of this host (a served simulator's speed-up)."""
+        ...
+
     def lost(self) -> bool:
         """Whether the vehicle has stopped answering."""
         ...
@@ -252,6 +268,9 @@ class InProcessLink:
     # The simulated vehicle lives in the run's process; a resumed run restores it from
     # the checkpoint, session and all, as a vehicle that stood still in between.
     identity: VehicleIdentity = VehicleIdentity("simulated", "in-process")
+    # Called every control period (the total station's feed, mission/fix_feed.py).
+    pump: Callable[[], None] | None = None
+    rate: float = 1.0  # vehicle seconds per host second: the same clock here
 
     def __post_init__(self) -> None:
         self._wall0: float | None = None
@@ -305,6 +324,8 @@ class InProcessLink:
             sample = self._sample(status)
             for sample_observer in self.sample_observers:
                 sample_observer(sample)
+        if self.pump is not None:
+            self.pump()
         return status
 
     def _sample(self, status: Status) -> StepSample:
@@ -365,6 +386,15 @@ class InProcessLink:
         ticket = self.runtime.submit(command)
         self._tick()
         return ticket.refused
+
+    def send(self, command: Command) -> str | None:
+        """Submit without following (a fix); the controller takes it at the next period,
+        and a refusal comes as its event."""
+        self.runtime.submit(command)
+        return None
+
+    def vehicle_time_now(self) -> float:
+        return self.time_s
 
     def _events(self, command: Command) -> list[LinkEvent]:
         events = [LinkEvent(e.kind, e.detail, e.command == command) for e in self._drain()]

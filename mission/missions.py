@@ -14,12 +14,13 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from mission.executor import Executor, MissionReport, StationResult
+from mission.fix_feed import FixFeed, InstrumentRig
 from mission.links import InProcessLink, LinkStatus, VehicleLink
 from mission.odometry_log import OdometryLog, SurveyParams
 from mission.plan import CheckResult
 from mission.plan.compile import Step
 from mission.plan.model import Plan
-from mission.robot import SimulatedRobot
+from mission.robot import RobotLink, SimulatedRobot
 from mission.runfiles import Checkpoint, RecordingError, RunDir, RunMeta, is_disk_full
 from vehicle.sim.experiments import run_rng
 
@@ -50,6 +51,8 @@ class MissionRun:
     calibrated_unit: CalibratedUnit | None = None
     skip_failed: bool = False
     fail_stations: frozenset[str] = field(default_factory=frozenset)
+    instrument: InstrumentRig | None = None  # a total station set up for the run
+    robot: RobotLink | None = None  # the robot over the wire; None: the simulated one
 
 
 def carry_out(
@@ -74,7 +77,7 @@ def carry_out(
             unwritten.append(str(exc))
             if on_recording_failed is not None:
                 on_recording_failed(str(exc))
-    robot = SimulatedRobot(
+    robot = run.robot or SimulatedRobot(
         run.run_dir.robot_journal,
         run.fail_stations,
         rng=run_rng(run.meta.seed, "robot", run.meta.resumes),
@@ -94,11 +97,16 @@ def carry_out(
     )
     odometry = _odometry(run.link, run.meta)
     _observe_stations(executor, run.plan, recorder, odometry)
+    feed = _feed(run, executor)
     try:
         report = executor.run_mission(run.checkpoint)
     finally:
         if closing is not None:
             closing.set()
+        run.link.pump = None
+        if feed is not None:
+            feed.close()
+        robot.close()
         run.link.close()
         # Each file is finished on its own: one that cannot be written (a full disk)
         # does not keep the others from being finished, and is named in the report.
@@ -117,6 +125,27 @@ def carry_out(
                 unwritten.append(str(exc))
     report.unwritten.extend(unwritten)
     return report
+
+
+def _feed(run: MissionRun, executor: Executor) -> FixFeed | None:
+    """The total station's fixes into the vehicle link, pumped by it (mission/fix_feed.py):
+    in a thread on a real clock, in order on the in-process simulated clock."""
+    rig = run.instrument
+    if rig is None:
+        return None
+    link = run.link
+    executor.log("ts_setup", **rig.report.to_json())
+    feed = FixFeed(
+        rig.station,
+        link,
+        executor.log,
+        clock=rig.clock,
+        threaded=not isinstance(link, InProcessLink),
+        poll_period_s=1.0 / rig.poll_hz,
+    )
+    link.pump = feed.pump
+    executor.alarm = lambda: feed.alarm
+    return feed
 
 
 def _recorder(run: MissionRun, on_serving: Callable[[str], None] | None) -> Recorder:

@@ -38,22 +38,31 @@ class WorkOrder:
     x_m: float  # the vehicle's estimated pose
     y_m: float
     heading_rad: float
+    uncertainty_m: float | None = None  # its 95 % radius, when known
 
 
 class RobotLink(Protocol):
     """The robot, as the executor sees it."""
 
-    def start(self, order: WorkOrder, now_s: float) -> None:
-        """Tell the robot to work (legs are confirmed down)."""
+    reason: str  # why the last work failed, in the robot's words
+
+    def start(self, order: WorkOrder, status: LinkStatus) -> None:
+        """Tell the robot to work (the legs are confirmed down, the tracks at rest)."""
         ...
 
-    def poll(self, now_s: float) -> WorkState:
-        """How the current work stands."""
+    def poll(self, status: LinkStatus) -> WorkState:
+        """How the current work stands; the robot is told the vehicle's state."""
         ...
 
     def finished(self, station_id: str) -> bool:
         """True when the robot has already completed the work at ``station_id``."""
         ...
+
+    def stowed(self, status: LinkStatus) -> bool | None:
+        """Whether the arm is stowed, so the vehicle may move (None: no answer)."""
+        ...
+
+    def close(self) -> None: ...
 
     def sight(self, landmarks: Sequence[Landmark], status: LinkStatus) -> tuple[Measurement, ...]:
         """Measure ``landmarks`` from where the vehicle stands; :class:`SightingFailed`
@@ -81,6 +90,7 @@ class SimulatedRobot:
         self._sighting = sighting or SightingParams()
         self._order: WorkOrder | None = None
         self._started_s = 0.0
+        self.reason = ""
         self._done: set[str] = set()
         if journal is not None:
             self._done = robot_done(journal)  # resume_run has checked it
@@ -90,18 +100,22 @@ class SimulatedRobot:
             return
         append_record(self._journal, record)
 
-    def start(self, order: WorkOrder, now_s: float) -> None:
+    def start(self, order: WorkOrder, status: LinkStatus) -> None:
         self._order = order
-        self._started_s = now_s
+        self._started_s = status.time_s
+        self.reason = ""
         self._write({"event": "start", "station": order.station_id, "work": order.work})
 
-    def poll(self, now_s: float) -> WorkState:
+    def poll(self, status: LinkStatus) -> WorkState:
         order = self._order
+        now_s = status.time_s
         if order is None:
+            self.reason = "the robot has no work"
             return "failed"
         if order.station_id in self._fail and now_s - self._started_s >= order.duration_s / 2:
             self._write({"event": "failed", "station": order.station_id})
             self._order = None
+            self.reason = "robot reported a failure"
             return "failed"
         if now_s - self._started_s >= order.duration_s:
             self._done.add(order.station_id)
@@ -112,6 +126,12 @@ class SimulatedRobot:
 
     def finished(self, station_id: str) -> bool:
         return station_id in self._done
+
+    def stowed(self, status: LinkStatus) -> bool | None:
+        return self._order is None  # the simulated arm stows as its work ends
+
+    def close(self) -> None:
+        pass
 
     def sight(self, landmarks: Sequence[Landmark], status: LinkStatus) -> tuple[Measurement, ...]:
         """Millimetre sightings from the simulated vehicle's true pose."""

@@ -299,6 +299,10 @@ class RecordingError(Exception):
     """The run's recording could not be finished; the message says why."""
 
 
+def _text_or_none(value: object) -> str | None:
+    return value if isinstance(value, str) and value else None
+
+
 @dataclass
 class RunMeta:
     """What a run was started with (``run.json``): a resume runs the same way."""
@@ -308,9 +312,12 @@ class RunMeta:
     seed: int
     vehicle: str
     controller: str = "paper"
-    total_station: bool = False
+    total_station: bool = False  # the simulated one, in process
     calibration: dict[str, float] | None = None
     resumes: int = 0
+    instrument: str | None = None  # a total station's address (geocom://, serial://)
+    instrument_setup: str | None = None  # its set-up file
+    robot: str | None = None  # the robot's address (tcp://), None: the simulated robot
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -327,6 +334,9 @@ class RunMeta:
             total_station=bool(data.get("total_station", False)),
             calibration=data.get("calibration"),
             resumes=int(data.get("resumes", 0)),
+            instrument=_text_or_none(data.get("instrument")),
+            instrument_setup=_text_or_none(data.get("instrument_setup")),
+            robot=_text_or_none(data.get("robot")),
         )
 
     @property

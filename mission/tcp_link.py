@@ -83,6 +83,11 @@ class TcpLink:
         identity: VehicleIdentity | None = None,
     ) -> None:
         self.simulated = simulated
+        self.rate = 1.0  # vehicle seconds per host second (a served simulator's speed-up)
+        # Called while a command is followed or the link waits (the total station's feed).
+        self.pump: Callable[[], None] | None = None
+        # The vehicle's time as last heard, and when (monotonic): its clock from here.
+        self._clock_mark: tuple[float, float] | None = None
         self.capabilities = capabilities or Capabilities()
         self.identity = identity or VehicleIdentity("unnamed", "")
         self._telemetry = False  # subscribed to the per-step telemetry (an observer)
@@ -149,6 +154,9 @@ class TcpLink:
             capabilities=Capabilities.from_json(hello.get("capabilities")),
             identity=VehicleIdentity(str(vehicle.get("unit")), str(vehicle.get("session"))),
         )
+        speedup = hello.get("speedup", 1.0)
+        if isinstance(speedup, int | float) and math.isfinite(speedup) and speedup > 0:
+            link.rate = float(speedup)
         link._reader.start()
         link._beater.start()
         link._send({"type": "status"})
@@ -207,15 +215,39 @@ class TcpLink:
                     with contextlib.suppress(ProtocolError):
                         self._status = decode_status(message)
                         self.controlled_by = message.get("controlled_by")
+                        self._mark(self._status.time_s)
                 elif kind == "telemetry":
                     for row in message.get("rows") or ():
                         with contextlib.suppress(TypeError, ValueError):
-                            self._notify(sample_of_row(row))
+                            sample = sample_of_row(row)
+                            self._mark(sample.time_s)
+                            self._notify(sample)
                 elif kind == "event":
                     self._event_queue.put(message)
                 elif kind in ("accepted", "refused", "error"):
                     self._replies.put(message)
         self._closed.set()
+
+    def _mark(self, time_s: float) -> None:
+        mark = self._clock_mark
+        if mark is None or time_s > mark[0]:
+            self._clock_mark = (time_s, time.monotonic())
+
+    def vehicle_time_now(self) -> float:
+        """The vehicle's time now, from the last time it was heard and its clock's rate
+        since. A served simulator's clock falls behind the wall's when its host is late
+        (it skips ticks), so this starts again from every message: off by no more than
+        what it lost since the last one (telemetry: every 0.1 s)."""
+        mark = self._clock_mark
+        if mark is None:
+            return self.status().time_s
+        return mark[0] + self.rate * (time.monotonic() - mark[1])
+
+    def ensure_telemetry(self) -> None:
+        """Subscribe to every control step's row (the clock above, a recorder)."""
+        if not self._telemetry:
+            self._telemetry = True
+            self._request({"type": "subscribe", "telemetry": True})
 
     def _notify(self, sample: StepSample) -> None:
         for observer in self._observers:
@@ -277,7 +309,15 @@ class TcpLink:
         self._command_id = reply["id"]
         return None
 
+    def send(self, command: Command) -> str | None:
+        reply = self._request({"type": "command", "command": encode_command(command)})
+        if reply.get("type") != "accepted":
+            return "the vehicle does not answer" if self.lost() else str(reply.get("reason"))
+        return None
+
     def _events(self, command: Command) -> list[LinkEvent]:
+        if self.pump is not None:
+            self.pump()
         try:
             messages = [self._event_queue.get(timeout=0.1)]
         except queue.Empty:
@@ -302,6 +342,8 @@ class TcpLink:
         start = self.status().time_s
         while self.status().time_s - start < seconds and not self.lost():
             time.sleep(0.02)
+            if self.pump is not None:
+                self.pump()
         return self.status()
 
     def estop(self) -> LinkStatus | None:
@@ -325,9 +367,7 @@ class TcpLink:
     def observe(self, observer: SampleObserver) -> None:
         """Every control step's sample, from the telemetry (subscribed on the first)."""
         self._observers.append(observer)
-        if not self._telemetry:
-            self._telemetry = True
-            self._request({"type": "subscribe", "telemetry": True})
+        self.ensure_telemetry()
 
     def place_simulated(self, pose: Pose, site: SiteSolids | None = None) -> str | None:
         """Put a simulated vehicle at a site pose (its bumper meeting ``site`` from

@@ -390,3 +390,8 @@ def load_vehicle_config(path: Path) -> ConfigResult:
         "and 'io-module' (see config/canopen-vehicle.template.yaml)",
     )
     return parse_vehicle_config(text)
+
+
+# The reading shared with the other configuration files (the total station's set-up).
+ConfigReader = _Config
+Keys = _Keys

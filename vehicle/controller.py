@@ -160,7 +160,7 @@ class Controller:
                 self._set_pose(pose, cov)
                 self._pending.append(Event(EventKind.DONE, "pose set", command))
             case Fix():
-                self._fusion.take(command)  # acceptance refuses fixes without fusion
+                self._fusion.take(command, self._time_s)  # refused without fusion
             case LegsDown() | LegsUp():
                 self._begin(command, State.LEGS_MOVING)
                 down = isinstance(command, LegsDown)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import replace
 
 from vehicle.commands import Fix
 from vehicle.fusion import Measurement, PoseFilter
@@ -30,7 +31,7 @@ class FixFusion:
         """``fuses`` False: the filter follows the dead reckoning for its covariance only."""
         self._params = params
         self._filter = PoseFilter(params, pose, known=known, fuses=fuses)
-        self._measurements: list[Measurement] = []
+        self._measurements: list[tuple[Measurement, float]] = []  # with the time taken
         self._fixes: list[Fix] = []
         self.pose_known = known
 
@@ -47,8 +48,11 @@ class FixFusion:
         self._filter.reset(pose, time_s, covariance=covariance)
         self.pose_known = True
 
-    def take(self, fix: Fix) -> None:
-        self._measurements.extend(fix.measurements)
+    def take(self, fix: Fix, time_s: float) -> None:
+        """A fix command, taken at the controller's ``time_s`` (its last step): each
+        measurement's age counts from then (docs/protocol.md), so the step that fuses
+        it adds the time since."""
+        self._measurements.extend((m, time_s) for m in fix.measurements)
         self._fixes.append(fix)
 
     def step(
@@ -67,7 +71,14 @@ class FixFusion:
         measured; the fused pose, or None when nothing was measured."""
         filt = self._filter
         filt.predict(before, after, dt_s, curve=curve, extra_var=extra_var)
-        measured = [*read, *self._measurements]
+        now_s = filt.time_s
+        measured = [
+            *read,
+            *(
+                m if now_s <= taken_at_s else replace(m, age_s=m.age_s + now_s - taken_at_s)
+                for m, taken_at_s in self._measurements
+            ),
+        ]
         if not measured:
             return None
         self._measurements = []

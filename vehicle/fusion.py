@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import astuple, dataclass
+from dataclasses import astuple, dataclass, replace
 
 import numpy as np
 
@@ -186,6 +186,11 @@ class PoseFilter:
         return Pose(float(self._mean[0]), float(self._mean[1]), float(self._mean[2]))
 
     @property
+    def time_s(self) -> float:
+        """The time of the state (the last step's)."""
+        return self._time_s
+
+    @property
     def position_sigma_m(self) -> float:
         """1σ of the position: the square root of the larger eigenvalue of its covariance."""
         # The 2×2 symmetric case in closed form: this is read every control period.
@@ -312,7 +317,7 @@ class PoseFilter:
         saved_mean, saved_cov = self._mean, self._cov
         _, mean_k, cov_k = self._history[k]
         self._mean, self._cov = mean_k.copy(), cov_k.copy()
-        used, verdicts = self._update(group)
+        used, verdicts = self._update(self._back_to(k, taken_s, group))
         if not any(used):
             self._mean, self._cov = saved_mean, saved_cov
             return [FuseResult(False, v) for v in verdicts]
@@ -327,6 +332,22 @@ class PoseFilter:
         self._history = deque(history)
         self._time_s = now
         return [FuseResult(ok, verdict) for ok, verdict in zip(used, verdicts, strict=True)]
+
+    def _back_to(self, k: int, taken_s: float, group: list[Measurement]) -> list[Measurement]:
+        """Position fixes taken between stored states k and k+1, moved back to state k's
+        time by the estimated motion in between: a fix 30 ms into a 50 ms period of a
+        vehicle at 0.07 m/s is otherwise applied 2 mm off."""
+        t_k, mean_k, _ = self._history[k]
+        if k + 1 >= len(self._history) or taken_s <= t_k + 1e-9:
+            return group
+        t_next, mean_next, _ = self._history[k + 1]
+        share = (taken_s - t_k) / (t_next - t_k)
+        dx = float(mean_next[0] - mean_k[0]) * share
+        dy = float(mean_next[1] - mean_k[1]) * share
+        return [
+            replace(m, x_m=m.x_m - dx, y_m=m.y_m - dy) if isinstance(m, PositionFix) else m
+            for m in group
+        ]
 
     def _update(self, group: list[Measurement]) -> tuple[list[bool], list[str]]:
         """The iterated EKF update with the whole group, re-linearised at each iterate

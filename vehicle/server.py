@@ -43,7 +43,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from vehicle.clients import Client, Limits, accept_loop, make_room, read_lines
-from vehicle.commands import EStop, Reset, Stop
+from vehicle.commands import Command, EStop, Fix, Reset, Stop
 from vehicle.io import Outputs
 from vehicle.pose import Pose
 from vehicle.protocol import (
@@ -58,7 +58,7 @@ from vehicle.protocol import (
 )
 from vehicle.runtime import Runtime
 from vehicle.sim.contact import SiteSolids, SolidsError
-from vehicle.status import EventKind, State, Status
+from vehicle.status import Event, EventKind, State, Status
 
 __all__ = [
     "TELEMETRY_COLUMNS",
@@ -129,6 +129,7 @@ class ServerConfig:
     port: int = 7400
     secret: bytes | None = None
     unit: str = "unnamed"  # the vehicle's unit id, announced in the hello
+    speedup: float = 1.0  # a simulator's clock against the wall's, announced in the hello
     heartbeat_timeout_s: float = 1.0  # ros2_control stops 0.5 s after its last command
     status_period_s: float = 0.25
     client_send_timeout_s: float = 1.0
@@ -141,6 +142,24 @@ class ServerConfig:
     # Each connection's send buffer: a client that stops reading fills it in seconds,
     # and is dropped when a send then blocks for client_send_timeout_s.
     send_buffer_bytes: int | None = 65536
+
+
+class _FixIds:
+    """The ids of the fixes the controller has not answered yet, by the command itself
+    (the object its ``done`` event carries back)."""
+
+    def __init__(self) -> None:
+        self._ids: dict[int, tuple[Fix, int | None]] = {}
+        self._lock = threading.Lock()
+
+    def add(self, fix: Fix, cid: int | None) -> None:
+        with self._lock:
+            self._ids[id(fix)] = (fix, cid)
+
+    def pop(self, fix: Command) -> int | None:
+        with self._lock:
+            entry = self._ids.pop(id(fix), None)
+        return None if entry is None else entry[1]
 
 
 class VehicleServer:
@@ -164,6 +183,7 @@ class VehicleServer:
         self._lock = threading.Lock()
         self._controller: Client | None = None  # the lease's holder
         self._current_id: int | None = None
+        self._fix_ids = _FixIds()
         # Changes on every start: a client that finds another session knows the vehicle
         # was restarted (and may not know where it stands).
         self.session = secrets.token_hex(8)
@@ -239,6 +259,7 @@ class VehicleServer:
                 "auth": "hmac-sha256" if self.config.secret else "none",
                 "nonce": client.nonce,
                 "simulated": self._sim is not None,
+                "speedup": self.config.speedup,
                 "vehicle": {"unit": self.config.unit, "session": self.session},
                 "capabilities": Capabilities.of(self.runtime.controller.params).to_json(),
             }
@@ -409,13 +430,17 @@ class VehicleServer:
         # The id is set before the navigator sees the command: a quick command's "done"
         # can be broadcast before this thread wakes up again.
         previous = self._current_id
-        is_move = not isinstance(command, Stop | Reset | EStop)
+        # A fix ends on its own "done", beside the move it may be sent during.
+        is_move = not isinstance(command, Stop | Reset | EStop | Fix)
         if is_move:
             self._current_id = cid if isinstance(cid, int) else None
+        elif isinstance(command, Fix):
+            self._fix_ids.add(command, cid if isinstance(cid, int) else None)
         ticket = self.runtime.submit(command)
         if not ticket.wait(2.0) or ticket.refused is not None:
             if is_move:
                 self._current_id = previous
+            self._fix_ids.pop(command)
             reason = ticket.refused or "the navigator did not answer"
             client.send({"type": "refused", "id": cid, "reason": reason})
             return
@@ -477,9 +502,7 @@ class VehicleServer:
                             "type": "event",
                             "kind": event.kind.value,
                             "detail": event.detail,
-                            "id": self._current_id
-                            if event.kind in (EventKind.DONE, EventKind.ABORTED)
-                            else None,
+                            "id": self._event_id(event),
                             "command": None
                             if event.command is None
                             else encode_command(event.command),
@@ -494,6 +517,14 @@ class VehicleServer:
                 self._broadcast(self._status_message())
                 next_status = now + self.config.status_period_s
             time.sleep(0.01)
+
+    def _event_id(self, event: Event) -> int | None:
+        """The id of the command an event ends: a fix's own, else the current move's."""
+        if event.kind not in (EventKind.DONE, EventKind.ABORTED):
+            return None
+        if isinstance(event.command, Fix):
+            return self._fix_ids.pop(event.command)
+        return self._current_id
 
     def _watch_loop(self) -> None:
         """The heartbeat watch, in a thread of its own that touches no socket."""

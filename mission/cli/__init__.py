@@ -7,6 +7,7 @@ import sys
 import typer
 
 from mission.cli import calibrate as calibrate_command
+from mission.cli import instruments as instrument_commands
 from mission.cli import plan as plan_commands
 from mission.cli import planner as planner_commands
 from mission.cli import predict as predict_command
@@ -32,6 +33,8 @@ plan_commands.app.command("route")(planner_commands.route)
 app.add_typer(plan_commands.app, name="plan")
 app.add_typer(sim_commands.app, name="sim")
 app.add_typer(vehicle_commands.app, name="vehicle")
+app.add_typer(instrument_commands.robot_app, name="robot")
+sim_commands.app.command("total-station")(instrument_commands.sim_total_station)
 
 
 def main() -> None:

@@ -25,6 +25,7 @@ from mission.cli.common import (
     say,
     valid_plan,
 )
+from mission.cli.instruments import open_instrument, open_robot
 from mission.executor import (
     MissionReport,
     StationResult,
@@ -32,11 +33,13 @@ from mission.executor import (
     missing_capability,
     restore_results,
 )
+from mission.fix_feed import InstrumentRig
 from mission.links import Capabilities, LinkStatus, VehicleLink
 from mission.missions import MissionRun, carry_out
 from mission.plan import compile_plan
 from mission.plan.compile import Step
 from mission.plan.model import Plan
+from mission.robot_wire import TcpRobot
 from mission.runfiles import (
     Checkpoint,
     DiskFullError,
@@ -48,6 +51,7 @@ from mission.runfiles import (
     resume_run,
     start_run,
 )
+from mission.total_station import parse_instrument_address
 from mission.vehicles import CONTROLLERS, VehicleOpenError, controller_params, open_vehicle
 from vehicle.pose import wrap_angle
 
@@ -135,13 +139,33 @@ def run(
         ),
     ] = False,
     total_station: Annotated[
-        bool,
+        str | None,
         typer.Option(
             "--total-station",
-            help="Simulated vehicle: a robotic total station tracks it (2 mm, 20 Hz, "
-            "60 ms late) and the improved controller fuses its fixes.",
+            help="A robotic total station tracks the vehicle and the improved controller "
+            "fuses its fixes: 'sim' (simulated in this process: 2 mm, 20 Hz, 60 ms late), "
+            "geocom://HOST:PORT or serial:///dev/ttyUSB0?baud=115200 (GeoCOM; with --setup).",
+            show_default=False,
         ),
-    ] = False,
+    ] = None,
+    setup: Annotated[
+        Path | None,
+        typer.Option(
+            help="The total station's set-up file (docs/instruments.md).", show_default=False
+        ),
+    ] = None,
+    robot: Annotated[
+        str | None,
+        typer.Option(
+            help="The robot over the robot protocol: tcp://HOST:PORT (trackpilot robot serve "
+            "--sim to try it). Default: the simulated robot in this process.",
+            show_default=False,
+        ),
+    ] = None,
+    robot_secret_file: Annotated[
+        Path | None,
+        typer.Option(help="Shared secret for a robot on another host.", show_default=False),
+    ] = None,
     calibration: Annotated[
         Path | None,
         typer.Option(
@@ -162,33 +186,29 @@ def run(
     """Carry out a site plan: check it, drive it station by station, report each station."""
     vehicle = _run_vehicle(vehicle, resume)
     _check_options(vehicle, controller, total_station, calibration, view)
+    _check_instruments(vehicle, total_station, robot)
     controller = controller or "improved"
     unit = read_calibrated_unit(calibration)
     p, checked = valid_plan(plan, "is not a valid plan: nothing was sent to the vehicle")
     steps = compile_plan(p, checked.items)
-    unknown = sorted(set(fail_station or ()) - {st.id for st in p.stations})
-    if unknown:
-        ids = ", ".join(st.id for st in p.stations)
-        raise fail(
-            f"--fail-station {', '.join(unknown)}: the plan has no such station; "
-            f"its stations: {ids}"
-        )
-    if vehicle == "sim" and resume is None:
-        # In process the controller is known now: refuse before any file is written.
-        missing = missing_capability(p.name, steps, Capabilities.of(controller_params(controller)))
-        if missing is not None:
-            raise fail(missing)
+    # In process (a new run) the controller is known now.
+    in_process = controller if vehicle == "sim" and resume is None else None
+    _refuse_early(plan, p, steps, fail_station, in_process, robot)
     meta = RunMeta(
         plan_file=str(plan),
         plan_hash=plan_hash(plan),
         seed=seed,
         vehicle=vehicle,
         controller=controller,
-        total_station=total_station,
+        total_station=total_station == "sim",
         calibration=None if unit is None else unit.calibration.to_json_values(),
+        instrument=None if total_station in (None, "sim") else total_station,
+        instrument_setup=None if setup is None else str(setup),
+        robot=robot,
     )
     run_dir, meta, checkpoint = _open_run_dir(resume, out_dir, p, meta, len(steps))
     link = _open_link(vehicle, p, meta, checkpoint, realtime, secret_file)
+    rig, wired_robot = _open_instruments(link, p, meta, checkpoint, robot_secret_file)
     mission = MissionRun(
         plan=p,
         checked=checked,
@@ -204,6 +224,8 @@ def run(
         calibrated_unit=unit,
         skip_failed=skip_failed,
         fail_stations=frozenset(fail_station or ()),
+        instrument=rig,
+        robot=wired_robot,
     )
     report = _carry_out(mission, None if as_json else _Progress(steps, len(p.stations)))
     _print_report(report, as_json)
@@ -256,8 +278,87 @@ def _run_vehicle(vehicle: str | None, resume: Path | None) -> str:
     return vehicle
 
 
+def _refuse_early(
+    path: Path,
+    p: Plan,
+    steps: list[Step],
+    fail_station: list[str] | None,
+    in_process: str | None,
+    robot: str | None,
+) -> None:
+    """What the plan cannot be run with, refused before any file is written;
+    ``in_process``: the in-process vehicle's controller (known now), or None."""
+    unknown = sorted(set(fail_station or ()) - {st.id for st in p.stations})
+    if unknown:
+        ids = ", ".join(st.id for st in p.stations)
+        raise fail(
+            f"--fail-station {', '.join(unknown)}: the plan has no such station; "
+            f"its stations: {ids}"
+        )
+    if in_process is not None:
+        missing = missing_capability(p.name, steps, Capabilities.of(controller_params(in_process)))
+        if missing is not None:
+            raise fail(missing)
+    if robot is not None and any(step.kind == "check" for step in steps):
+        raise fail(
+            f"{path} has landmark checks, and the robot protocol has no landmark sightings "
+            "yet: run it with the simulated robot, or a plan without checks"
+        )
+
+
+def _check_instruments(vehicle: str, total_station: str | None, robot: str | None) -> None:
+    """The instruments' addresses against the vehicle, before anything is opened."""
+    if total_station not in (None, "sim"):
+        try:
+            parse_instrument_address(total_station)
+        except ValueError as exc:
+            raise fail(f"--total-station: {exc} (or 'sim' for the simulated one)") from None
+    if total_station not in (None, "sim") and vehicle == "sim":
+        raise fail(
+            f"--total-station {total_station} needs a vehicle over TCP (trackpilot vehicle "
+            "serve): the simulated vehicle in this process runs on its own clock, which an "
+            "instrument cannot follow (use --total-station sim with it)"
+        )
+    if robot is not None and not robot.startswith("tcp://"):
+        raise fail(f"--robot must be tcp://HOST:PORT, not {robot!r}")
+
+
+def _open_instruments(
+    link: VehicleLink,
+    plan: Plan,
+    meta: RunMeta,
+    checkpoint: Checkpoint | None,
+    robot_secret_file: Path | None,
+) -> tuple[InstrumentRig | None, TcpRobot | None]:
+    """The run's total station and robot (its own or, on resume, the run's); the link
+    is closed when either cannot be opened."""
+    rig = robot = None
+    try:
+        if meta.instrument is not None and not link.capabilities.fuses:
+            raise fail(
+                "the vehicle's controller does not fuse fixes (the paper's): serve it with "
+                "the improved controller to use a total station"
+            )
+        if meta.instrument is not None:
+            at = checkpoint.estimated if checkpoint is not None else plan.start.pose
+            setup = Path(meta.instrument_setup) if meta.instrument_setup else None
+            rig = open_instrument(meta.instrument, setup, link, (at.x_m, at.y_m))
+        if meta.robot is not None:
+            robot = open_robot(meta.robot, robot_secret_file)
+    except BaseException:
+        if rig is not None:
+            rig.station.close()
+        link.close()
+        raise
+    return rig, robot
+
+
 def _check_options(
-    vehicle: str, controller: str | None, total_station: bool, calibration: Path | None, view: bool
+    vehicle: str,
+    controller: str | None,
+    total_station: str | None,
+    calibration: Path | None,
+    view: bool,
 ) -> None:
     """Options that cannot go together, refused before anything is opened."""
     if controller is not None and controller not in CONTROLLERS:
@@ -267,12 +368,12 @@ def _check_options(
             "--controller chooses the simulated vehicle's controller core; a vehicle over "
             "TCP runs its own (trackpilot vehicle serve)"
         )
-    if total_station and vehicle != "sim":
+    if total_station == "sim" and vehicle != "sim":
         raise fail(
-            "--total-station simulates a total station for the in-process vehicle; a "
-            "vehicle over TCP takes its fixes from its own I/O"
+            "--total-station sim simulates a total station for the in-process vehicle; for a "
+            "vehicle over TCP give the instrument's address (geocom://HOST:PORT)"
         )
-    if total_station and controller == "paper":
+    if total_station is not None and controller == "paper":
         raise fail(
             "--total-station needs --controller improved: the paper's controller has no "
             "filter to fuse the fixes with"

@@ -182,7 +182,11 @@ def serve(
     )
     try:
         config = ServerConfig(
-            bind=bind, port=port, secret=_secret(secret_file), unit=unit_id or default_unit
+            bind=bind,
+            port=port,
+            secret=_secret(secret_file),
+            unit=unit_id or default_unit,
+            speedup=speedup,
         )
         server = VehicleServer(runtime, config, simulated=served.simulated)
     except (ValueError, OSError) as exc:

@@ -258,6 +258,7 @@ def test_a_total_station_run_knows_every_station_to_millimetres(tmp_path):
             "--controller",
             "improved",
             "--total-station",
+            "sim",
             "--no-record",
             "--json",
             "--out",
@@ -272,7 +273,16 @@ def test_total_station_options_are_checked(tmp_path):
     plan = str(ROOT / "plans" / "tight-room-door.yaml")
     result = runner.invoke(
         app,
-        ["run", plan, "--total-station", "--controller", "paper", "--out", str(tmp_path / "a")],
+        [
+            "run",
+            plan,
+            "--total-station",
+            "sim",
+            "--controller",
+            "paper",
+            "--out",
+            str(tmp_path / "a"),
+        ],
     )
     assert result.exit_code == 2 and "--controller improved" in result.output
     result = runner.invoke(
@@ -281,6 +291,7 @@ def test_total_station_options_are_checked(tmp_path):
             "run",
             plan,
             "--total-station",
+            "sim",
             "--vehicle",
             "tcp://127.0.0.1:1",
             "--out",

@@ -1,0 +1,253 @@
+"""The other machines on site: ``sim total-station``, ``robot serve``, and a run's opening
+of a total station (``--total-station geocom://…``) and a robot (``--robot tcp://…``)."""
+
+from __future__ import annotations
+
+import math
+import signal
+import threading
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+
+from mission.cli.common import ExitCode, fail, say
+from mission.fix_feed import InstrumentRig
+from mission.instrument_config import InstrumentConfig, load_instrument_config
+from mission.links import VehicleLink
+from mission.plan import PlanFileError
+from mission.robot_server import RobotFaults, RobotServer
+from mission.robot_wire import RobotRefused, TcpRobot
+from mission.sim_instrument import VehicleWorld
+from mission.tcp_link import TcpLink, parse_address
+from mission.total_station import (
+    GeoComTotalStation,
+    TotalStationError,
+    connect_geocom,
+    parse_instrument_address,
+)
+from vehicle.server import is_loopback
+from vehicle.sim.geocom import InstrumentServer, SimulatedInstrument
+
+__all__ = ["open_instrument", "open_robot", "robot_app", "sim_total_station"]
+
+robot_app = typer.Typer(help="The robot's side of the robot protocol.", no_args_is_help=True)
+
+
+def _config(path: Path) -> InstrumentConfig:
+    """The set-up file, or exit 2 with every problem at its line."""
+    try:
+        loaded = load_instrument_config(path)
+    except PlanFileError as exc:
+        raise fail(str(exc)) from None
+    for finding in loaded.findings:
+        say(finding.format(str(path)))
+    if loaded.setup is None:
+        raise fail(f"{path} is not a usable total-station set-up: fix the errors above")
+    return loaded
+
+
+def _secret(path: Path | None) -> bytes | None:
+    if path is None:
+        return None
+    try:
+        secret = path.read_bytes().strip()
+    except OSError as exc:
+        raise fail(f"cannot read the secret file {path}: {exc.strerror or exc}") from None
+    if len(secret) < 16:
+        raise fail(f"the secret in {path} is {len(secret)} characters; use 16 at least")
+    return secret
+
+
+# --- a run's instruments ---------------------------------------------------------------
+
+
+def open_instrument(
+    address: str, setup_file: Path | None, link: VehicleLink, aim: tuple[float, float]
+) -> InstrumentRig:
+    """The total station at ``address`` set up from ``setup_file`` and locked onto the
+    vehicle's prism near ``aim``; exit 1 (2 for a bad address or file) saying why."""
+    try:
+        parse_instrument_address(address)
+    except ValueError as exc:
+        raise fail(f"--total-station: {exc}") from None
+    if setup_file is None:
+        raise fail(
+            f"--total-station {address} needs --setup FILE: how the instrument is set up "
+            "(config/total-station-sim.yaml for the simulated one; docs/instruments.md)"
+        )
+    setup = _config(setup_file).setup
+    assert setup is not None
+    try:
+        connection, where = connect_geocom(address, setup.timeout_s)
+        if isinstance(link, TcpLink):
+            link.ensure_telemetry()  # the vehicle's clock, from every step's row
+        # The host's clock counted in the vehicle's seconds: a served simulator's runs
+        # faster than the wall's, and its simulated instrument keeps the vehicle's.
+        clock = link.vehicle_time_now
+        station = GeoComTotalStation(connection, setup, clock)
+        report = station.set_up(*aim)
+    except TotalStationError as exc:
+        raise fail(f"total station: {exc}; nothing moved", ExitCode.FAILED) from None
+    for line in report.lines():
+        say(line)
+    say(f"total station {station.instrument} at {where}: tracking the vehicle's prism")
+    return InstrumentRig(station, report, setup.poll_hz, clock)
+
+
+def open_robot(address: str, secret_file: Path | None) -> TcpRobot:
+    try:
+        host, port = parse_address(address)
+    except ValueError as exc:
+        raise fail(f"--robot: {exc}") from None
+    try:
+        robot = TcpRobot.connect(host, port, secret=_secret(secret_file))
+    except RobotRefused as exc:
+        raise fail(f"{exc}; nothing moved", ExitCode.FAILED) from None
+    say(f"robot {robot.name} at {host}:{port}: arm {robot.arm}")
+    return robot
+
+
+# --- sim total-station -----------------------------------------------------------------
+
+
+def sim_total_station(
+    vehicle: Annotated[
+        str,
+        typer.Option(
+            help="The simulated vehicle whose prism the instrument sees: tcp://HOST:PORT "
+            "of trackpilot vehicle serve --sim.",
+        ),
+    ],
+    port: Annotated[int, typer.Option(min=1, max=65535, help="GeoCOM port on loopback.")] = 7480,
+    config: Annotated[
+        Path, typer.Option(help="The set-up file; its 'simulated' section places the instrument.")
+    ] = Path("config/total-station-sim.yaml"),
+    lose_lock_at: Annotated[
+        float | None,
+        typer.Option(help="Hide the prism at this vehicle time (s).", show_default=False),
+    ] = None,
+    lose_lock_for: Annotated[float, typer.Option(help="For this long (s of vehicle time).")] = 10.0,
+    delay_ms: Annotated[float, typer.Option(help="Each reply this much later (ms).")] = 0.0,
+    noise_mm: Annotated[
+        float | None, typer.Option(help="1σ per axis (mm; default: the file's).")
+    ] = None,
+    baud: Annotated[
+        int, typer.Option(help="Emulate a serial line at this baud rate (0: none).")
+    ] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the instrument's noise.")] = 1,
+) -> None:
+    """Serve a simulated robotic total station (GeoCOM, TCP) tracking the simulated vehicle."""
+    loaded = _config(config)
+    params = loaded.simulated
+    if params is None:
+        raise fail(f"{config} has no 'simulated' section: it sets up a real instrument")
+    if not (math.isfinite(delay_ms) and 0 <= delay_ms <= 5000):
+        raise fail(f"--delay-ms must be 0 to 5000, got {delay_ms}")
+    if baud not in (0, 9600, 19200, 38400, 57600, 115200):
+        raise fail(f"--baud must be 0 or one of 9600, 19200, 38400, 57600, 115200, not {baud}")
+    if lose_lock_at is not None:
+        if not (math.isfinite(lose_lock_at) and lose_lock_at >= 0 and lose_lock_for > 0):
+            raise fail("--lose-lock-at must be a time from 0 and --lose-lock-for positive")
+        params = replace(params, lost_lock=(*params.lost_lock, (lose_lock_at, lose_lock_for)))
+    if noise_mm is not None:
+        if not (math.isfinite(noise_mm) and 0 <= noise_mm <= 100):
+            raise fail(f"--noise-mm must be 0 to 100, got {noise_mm}")
+        params = replace(params, sigma_m=noise_mm / 1000)
+    try:
+        host, vport = parse_address(vehicle)
+        link = TcpLink.connect(host, vport)
+        world = VehicleWorld(link)
+    except (OSError, ValueError) as exc:
+        raise fail(f"--vehicle {vehicle}: {exc}", ExitCode.LINK_LOST) from None
+    rng = np.random.default_rng(seed)
+
+    def instrument() -> SimulatedInstrument:
+        # A new connection finds the instrument as switched on: nothing aimed or locked.
+        return SimulatedInstrument(params, world.now, world.prism, rng)
+
+    try:
+        server = InstrumentServer(instrument, "127.0.0.1", port, delay_s=delay_ms / 1000, baud=baud)
+    except OSError as exc:
+        link.close()
+        raise fail(f"cannot serve on 127.0.0.1:{port}: {exc.strerror or exc}") from None
+    server.start()
+    say(
+        f"simulated total station {params.name} (GeoCOM) on 127.0.0.1:{server.port}, "
+        f"tracking the simulated vehicle at {vehicle}; Ctrl-C to stop"
+    )
+    _serve_until_stopped(link.lost, "the vehicle stopped answering")
+    server.close()
+    link.close()
+    say(f"stopped: {server.served} requests answered")
+
+
+def _serve_until_stopped(gone: Callable[[], bool] | None, why: str) -> None:
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    try:
+        while not done.wait(0.5):
+            if gone is not None and gone():
+                say(f"error: {why}")
+                raise typer.Exit(ExitCode.LINK_LOST)
+    except KeyboardInterrupt:
+        pass
+
+
+# --- robot serve ---------------------------------------------------------------------
+
+
+@robot_app.command("serve")
+def robot_serve(
+    sim: Annotated[
+        bool, typer.Option("--sim", help="Serve the simulated reference robot (the only one).")
+    ] = False,
+    port: Annotated[int, typer.Option(min=1, max=65535, help="TCP port.")] = 7490,
+    bind: Annotated[str, typer.Option(help="Address to listen on.")] = "127.0.0.1",
+    secret_file: Annotated[
+        Path | None,
+        typer.Option(help="Shared secret (required beyond loopback).", show_default=False),
+    ] = None,
+    fail_station: Annotated[
+        list[str] | None,
+        typer.Option(help="The job at this station fails (repeatable).", show_default=False),
+    ] = None,
+    silent_at: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="Told to work at this station, the robot stops answering (repeatable).",
+            show_default=False,
+        ),
+    ] = None,
+    never_stow: Annotated[
+        bool, typer.Option("--never-stow", help="After its work the arm never reports stowed.")
+    ] = False,
+) -> None:
+    """Serve a robot over the robot protocol (docs/robot-protocol.md) to try a run or a driver."""
+    if not sim:
+        raise fail(
+            "robot serve needs --sim: trackpilot drives a real robot through its controller's "
+            "own server speaking docs/robot-protocol.md"
+        )
+    secret = _secret(secret_file)
+    if not is_loopback(bind) and secret is None:
+        raise fail(f"serving beyond loopback ({bind}) needs --secret-file")
+    faults = RobotFaults(frozenset(fail_station or ()), frozenset(silent_at or ()), never_stow)
+    try:
+        server = RobotServer(bind, port, secret=secret, faults=faults)
+    except OSError as exc:
+        raise fail(f"cannot serve on {bind}:{port}: {exc.strerror or exc}") from None
+    server.start()
+    said = [f"fails at {', '.join(sorted(faults.fail_stations))}"] if faults.fail_stations else []
+    if faults.silent_at:
+        said.append(f"goes silent at {', '.join(sorted(faults.silent_at))}")
+    if never_stow:
+        said.append("never reports stowed")
+    extra = f" ({'; '.join(said)})" if said else ""
+    say(f"simulated robot on {bind}:{server.port}{extra}; Ctrl-C to stop")
+    _serve_until_stopped(None, "")
+    server.close()
+    say("stopped")
