@@ -81,6 +81,7 @@ class RobotServer:
         faults: RobotFaults | None = None,
         name: str = "sim-robot",
         state_period_s: float = 0.5,
+        max_messages_per_s: float = 5000.0,
     ) -> None:
         self._secret = secret
         self._faults = faults or RobotFaults()
@@ -93,7 +94,9 @@ class RobotServer:
         self._stop = threading.Event()
         self._sock = socket.create_server((host, port))
         self.port: int = self._sock.getsockname()[1]
-        self._limits = Limits(5.0, 10.0, 50.0)
+        # Deadlines as on the vehicle link; the rate is high for the simulated vehicle
+        # in process, whose clock (and so its polls) runs as fast as its computer allows.
+        self._limits = Limits(5.0, 10.0, max_messages_per_s)
 
     def start(self) -> None:
         threading.Thread(

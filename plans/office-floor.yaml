@@ -46,6 +46,9 @@ site:
     - {id: C3, mark: [18.0, 14.8]}
     - {id: C4, mark: [24.0, 14.8]}
 tolerance: 0.10                        # ceiling hangers tolerate ±100 mm
+robot:                               # the arm's work envelope, checked at each station
+  reach: 0.9
+  base: [0.5, 0]                     # m ahead of the vehicle's reference point, m left
 start: {x: 2.0, y: 7.5, heading: 0}
 route:
   # South corridor, eastwards.

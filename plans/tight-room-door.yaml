@@ -20,6 +20,9 @@ site:
     - {id: lobby-E, face: [[20, 0], [20, 6]]}
     - {id: lobby-W, face: [[0, 0], [0, 6]]}
 tolerance: 0.05
+robot:                               # the arm's work envelope, checked at each station
+  reach: 0.9
+  base: [0.5, 0]                     # m ahead of the vehicle's reference point, m left
 start: {x: 2.0, y: 2.5, heading: 0}
 route:
   - line: 5.25

@@ -234,6 +234,7 @@ def check_plan(
     sweep.against_boundary(boundary, plan.vehicle.clearance_m)
     findings += _clearance_findings(plan, items, things, sweep)
     findings += _station_findings(plan, items)
+    findings += _envelope_findings(plan, items, boundary, things)
     findings += _check_findings(plan, items, things)
     desk = accuracy.desk_accuracy(
         plan,
@@ -458,6 +459,52 @@ def _station_findings(plan: Plan, items: list[ItemGeometry]) -> list[Finding]:
                         f"{math.degrees(wrap_angle(item.heading_rad)):.0f}°",
                     )
                 )
+    return findings
+
+
+def _envelope_findings(
+    plan: Plan, items: list[ItemGeometry], boundary: shapely.Polygon | None, things: list[Thing]
+) -> list[Finding]:
+    """Each station's robot work envelope (the plan's ``robot``: a reach around its
+    base) must keep clear of the walls, the obstacles and the boundary."""
+    robot = plan.robot
+    if robot is None:
+        return []
+    findings: list[Finding] = []
+    for g in items:
+        if not isinstance(g.item, StationItem):
+            continue
+        pose = g.after
+        c, s = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
+        cx = pose.x_m + c * robot.base_forward_m - s * robot.base_left_m
+        cy = pose.y_m + s * robot.base_forward_m + c * robot.base_left_m
+        base = shapely.Point(cx, cy)
+        envelope = base.buffer(robot.reach_m, quad_segs=32)
+        what = (
+            f"station {g.item.id}: the robot's work envelope ({robot.reach_m:g} m around its "
+            f"base at ({cx:.2f}, {cy:.2f}))"
+        )
+        for thing in things:
+            if envelope.intersects(thing.geometry):
+                depth = robot.reach_m - base.distance(thing.geometry)
+                findings.append(
+                    Finding.at(
+                        g.item.mark,
+                        "error",
+                        f"{what} reaches {depth:.2f} m into {thing.name}: move the station, "
+                        "or give the robot's true reach",
+                    )
+                )
+        if boundary is not None and not boundary.covers(envelope):
+            depth = robot.reach_m - boundary.exterior.distance(base)
+            findings.append(
+                Finding.at(
+                    g.item.mark,
+                    "error",
+                    f"{what} reaches {max(depth, 0.0):.2f} m beyond the site boundary: move "
+                    "the station, or give the robot's true reach",
+                )
+            )
     return findings
 
 

@@ -24,6 +24,7 @@ from mission.plan.model import (
     LineItem,
     Obstacle,
     Plan,
+    RobotSpec,
     RouteItem,
     Site,
     Start,
@@ -309,7 +310,7 @@ def _read_plan(r: _Reader, root: Node) -> Plan:
         root,
         "the plan",
         ("plan", "name", "site", "start"),
-        ("route", "stations", "vehicle", "tolerance"),
+        ("route", "stations", "vehicle", "tolerance", "robot"),
     )
     parts: dict[str, object] = {}
 
@@ -334,6 +335,8 @@ def _read_plan(r: _Reader, root: Node) -> Plan:
         )
     if "start" in top:
         attempt("start", lambda: _read_start(r, top["start"][1]))
+    if "robot" in top:
+        attempt("robot", lambda: _read_robot(r, top["robot"][1]))
     if "route" in top and "stations" in top:
         r.error(
             top["stations"][0],
@@ -362,7 +365,27 @@ def _read_plan(r: _Reader, root: Node) -> Plan:
         tolerance_m=parts.get("tolerance", 0.05),  # type: ignore[arg-type]
         targets=parts.get("targets", ()),  # type: ignore[arg-type]
         targets_mark=top["stations"][0] if "stations" in top else None,
+        robot=parts.get("robot"),  # type: ignore[arg-type]
     )
+
+
+def _read_robot(r: _Reader, node: Node) -> RobotSpec:
+    found = r.mapping(node, "robot", ("reach",), ("base",))
+    tries = _Tries()
+    reach = tries(
+        lambda: r.number(
+            found["reach"][1], "robot reach", low=0.0, low_open=True, high=5.0, unit="m"
+        ),
+        1.0,
+    )
+    base = tries(
+        partial(r.optional, found, "base", lambda n: r.point(n, "robot base"), (0.0, 0.0)),
+        (0.0, 0.0),
+    )
+    tries.check()
+    if math.hypot(*base) > 5.0:
+        raise r.error(found["base"][1].mark, "robot base must be within 5 m of the reference point")
+    return RobotSpec(reach, base[0], base[1], node.mark)
 
 
 def _read_version(r: _Reader, node: Node) -> int:

@@ -96,6 +96,18 @@ class VehicleSpec:
 
 
 @dataclass(frozen=True, slots=True)
+class RobotSpec:
+    """The robot's work envelope: a reach around its base, which stands ``base`` from
+    the vehicle's reference point (forward, left). Each station's envelope must keep
+    clear of walls, obstacles and the boundary, like the footprint."""
+
+    reach_m: float
+    base_forward_m: float = 0.0
+    base_left_m: float = 0.0
+    mark: Mark | None = None
+
+
+@dataclass(frozen=True, slots=True)
 class Start:
     """Where the vehicle starts (its heading a multiple of 90°), and where the plan says so."""
 
@@ -170,6 +182,7 @@ class Plan:
     # (``stations:``); ``route`` is then empty until ``trackpilot plan route`` makes one.
     targets: tuple[StationItem, ...] = ()
     targets_mark: Mark | None = None
+    robot: RobotSpec | None = None  # its work envelope, checked at each station
 
     @property
     def stations(self) -> tuple[StationItem, ...]:
