@@ -92,6 +92,8 @@ class TcpRobot:
             if not isinstance(reply, dict) or reply.get("type") != "auth_ok":
                 why = reply.get("reason") if isinstance(reply, dict) else "no answer"
                 raise RobotRefused(f"the robot refused the connection: {why}")
+            # The robot says how its arm stands right after the welcome.
+            state = json.loads(reader.readline(MAX_LINE_BYTES + 1) or b"{}")
         except (OSError, ValueError) as exc:
             with contextlib.suppress(OSError):
                 sock.close()
@@ -101,8 +103,10 @@ class TcpRobot:
         finally:
             reader.close()
         sock.settimeout(0.5)
-        robot = str((hello.get("robot") or {}).get("name", "robot"))
-        return TcpRobot(sock, robot, silence_s)
+        robot = TcpRobot(sock, str((hello.get("robot") or {}).get("name", "robot")), silence_s)
+        if isinstance(state, dict) and state.get("type") == "state":
+            robot.arm = str(state.get("arm"))
+        return robot
 
     # --- plumbing ---------------------------------------------------------------------
 

@@ -215,7 +215,8 @@ class TcpLink:
                     with contextlib.suppress(ProtocolError):
                         self._status = decode_status(message)
                         self.controlled_by = message.get("controlled_by")
-                        self._mark(self._status.time_s)
+                        if not self._telemetry:
+                            self._mark(self._status.time_s)
                 elif kind == "telemetry":
                     for row in message.get("rows") or ():
                         with contextlib.suppress(TypeError, ValueError):
@@ -237,7 +238,8 @@ class TcpLink:
         """The vehicle's time now, from the last time it was heard and its clock's rate
         since. A served simulator's clock falls behind the wall's when its host is late
         (it skips ticks), so this starts again from every message: off by no more than
-        what it lost since the last one (telemetry: every 0.1 s)."""
+        what it lost since the last one. Subscribed, only the telemetry rows count
+        (every 0.1 s): a simulated instrument's clock comes from the same rows."""
         mark = self._clock_mark
         if mark is None:
             return self.status().time_s
