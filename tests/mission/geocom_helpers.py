@@ -60,6 +60,8 @@ class LocalConnection(Connection):
 def _no_geocom_wait(monkeypatch: pytest.MonkeyPatch) -> None:
     # geocompy waits a second of wall time after its first null request: not here.
     monkeypatch.setattr("geocompy.geo.sleep", lambda _s: None)
+    # ... and two seconds after a port it could not open.
+    monkeypatch.setattr("geocompy.communication.sleep", lambda _s: None)
 
 
 def instrument(

@@ -416,3 +416,99 @@ def test_instrument_angles_agree_with_the_driver_frame():
         east, north, hz = instrument_angles(SIMULATED, x, y)
         assert math.dist(frame.to_site(east, north), (x, y)) < 1e-9
         assert frame.hz_to(x, y) == pytest.approx(hz)
+
+
+def test_the_driver_over_a_serial_line(tmp_path):
+    # A pseudo-terminal stands in for the instrument's serial port: geocompy opens it
+    # with pyserial as it would /dev/ttyUSB0, and the simulated instrument answers at
+    # the other end.
+    import os
+    import threading
+
+    from mission.total_station import connect_geocom
+
+    world = World()
+    sim = instrument(SIMULATED, world.clock, world.prism)
+    controller, device = os.openpty()
+    stop = threading.Event()
+
+    def answer():
+        buffer = b""
+        while not stop.is_set():
+            try:
+                chunk = os.read(controller, 4096)
+            except OSError:
+                return
+            buffer += chunk
+            while b"\r\n" in buffer:
+                line, buffer = buffer.split(b"\r\n", 1)
+                text = line.decode("ascii").strip()
+                if text:
+                    os.write(controller, sim.handle(text).encode("ascii") + b"\r\n")
+
+    threading.Thread(target=answer, daemon=True).start()
+    try:
+        conn, where = connect_geocom(f"serial://{os.ttyname(device)}?baud=115200", 5)
+        assert "at 115200 baud" in where
+        ts = GeoComTotalStation(conn, SETUP, world.clock)
+        report = ts.set_up(*world.at)
+        assert all(r.residual_m < 0.002 for r in report.residuals)
+        assert ts.poll().fix is not None
+        ts.close()
+    finally:
+        stop.set()
+        os.close(device)
+        os.close(controller)
+
+
+def test_an_instrument_that_is_not_there_is_a_clear_error():
+    from mission.total_station import connect_geocom
+
+    with pytest.raises(TotalStationError, match="cannot reach the total station"):
+        connect_geocom("serial:///dev/no-such-port?baud=9600", 1)
+
+
+def test_run_and_sim_total_station_refuse_what_cannot_work(tmp_path):
+    from typer.testing import CliRunner
+
+    from mission.cli import app
+
+    runner = CliRunner()
+    plan = str(ROOT / "plans" / "tight-room-door.yaml")
+    config = str(ROOT / "config" / "total-station-sim.yaml")
+
+    def run(*args):
+        return runner.invoke(app, ["run", plan, "--no-record", "--out", str(tmp_path / "r"), *args])
+
+    result = run("--total-station", "geocom://127.0.0.1:7480")
+    assert result.exit_code == 2 and "needs a vehicle over TCP" in result.output
+    result = run("--total-station", "laser")
+    assert result.exit_code == 2 and "not an instrument address" in result.output
+    result = run("--total-station", "sim", "--vehicle", "tcp://127.0.0.1:9")
+    assert result.exit_code == 2 and "geocom://HOST:PORT" in result.output
+    real = tmp_path / "real.yaml"
+    real.write_text(
+        "total-station: 1\nsetup: {method: given, at: [0, 0], orientation: 0}\n", "utf-8"
+    )
+    result = runner.invoke(
+        app, ["sim", "total-station", "--vehicle", "tcp://127.0.0.1:9", "--config", str(real)]
+    )
+    assert result.exit_code == 2 and "no 'simulated' section" in result.output
+    result = runner.invoke(
+        app,
+        [
+            "sim",
+            "total-station",
+            "--vehicle",
+            "tcp://127.0.0.1:9",
+            "--config",
+            config,
+            "--baud",
+            "1234",
+        ],
+    )
+    assert result.exit_code == 2 and "--baud must be" in result.output
+    result = runner.invoke(
+        app, ["sim", "total-station", "--vehicle", "tcp://127.0.0.1:9", "--config", config]
+    )
+    assert result.exit_code == 4 and "--vehicle tcp://127.0.0.1:9" in result.output
