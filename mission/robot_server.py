@@ -21,8 +21,6 @@ never reports stowed after its work.
 from __future__ import annotations
 
 import contextlib
-import hashlib
-import hmac
 import json
 import secrets
 import socket
@@ -30,7 +28,7 @@ import threading
 from dataclasses import dataclass, field
 from typing import Any
 
-from vehicle.clients import Client, Limits, accept_loop, read_lines
+from vehicle.clients import Client, Limits, accept_loop, mac_matches, read_lines
 
 __all__ = ["ROBOT_PROTOCOL_VERSION", "RobotFaults", "RobotServer"]
 
@@ -159,16 +157,9 @@ class RobotServer:
         if message.get("type") != "auth":
             client.send({"type": "error", "reason": "authenticate first"})
             return False
-        if self._secret:
-            expected = hmac.new(self._secret, client.nonce.encode(), hashlib.sha256).hexdigest()
-            mac = message.get("mac")
-            if (
-                not isinstance(mac, str)
-                or not mac.isascii()
-                or not hmac.compare_digest(mac, expected)
-            ):
-                client.send({"type": "error", "reason": "authentication failed"})
-                return False
+        if self._secret and not mac_matches(self._secret, client.nonce, message.get("mac")):
+            client.send({"type": "error", "reason": "authentication failed"})
+            return False
         client.authenticated = True
         client.send({"type": "auth_ok"})
         client.send(self._state())

@@ -11,8 +11,6 @@ is ``stowed``.
 from __future__ import annotations
 
 import contextlib
-import hashlib
-import hmac
 import json
 import queue
 import socket
@@ -23,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 from mission.plan.model import Landmark
 from mission.robot import SightingFailed, WorkOrder, WorkState
 from mission.robot_server import ROBOT_PROTOCOL_VERSION
+from vehicle.clients import mac_of
 from vehicle.fusion import Measurement
 from vehicle.protocol import MAX_LINE_BYTES, encode_line
 from vehicle.status import State
@@ -85,8 +84,7 @@ class TcpRobot:
             if hello.get("auth") == "hmac-sha256":
                 if not secret:
                     raise RobotRefused("the robot requires a shared secret: give --secret-file")
-                nonce = str(hello.get("nonce")).encode()
-                auth["mac"] = hmac.new(secret, nonce, hashlib.sha256).hexdigest()
+                auth["mac"] = mac_of(secret, str(hello.get("nonce")))
             sock.sendall(encode_line(auth))
             reply = json.loads(reader.readline(MAX_LINE_BYTES + 1) or b"{}")
             if not isinstance(reply, dict) or reply.get("type") != "auth_ok":

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import hashlib
-import hmac
 import json
 import math
 import queue
@@ -25,6 +23,7 @@ from mission.links import (
     VehicleIdentity,
     follow,
 )
+from vehicle.clients import mac_of
 from vehicle.commands import Command, EStop, Stop
 from vehicle.pose import Pose, PoseCovariance
 from vehicle.protocol import (
@@ -140,7 +139,7 @@ class TcpLink:
         if hello.get("auth") == "hmac-sha256":
             if not secret:
                 raise ValueError("the vehicle requires a shared secret: give --secret-file")
-            auth["mac"] = hmac.new(secret, str(hello["nonce"]).encode(), hashlib.sha256).hexdigest()
+            auth["mac"] = mac_of(secret, str(hello["nonce"]))
         sock.sendall((json.dumps(auth) + "\n").encode())
         reply = json.loads(reader.readline(MAX_LINE_BYTES + 1) or b"{}")
         if reply.get("type") != "auth_ok":

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import hashlib
+import hmac
 import logging
 import queue
 import socket
@@ -20,11 +22,24 @@ from typing import Any
 
 from vehicle.protocol import MAX_LINE_BYTES, encode_line
 
-__all__ = ["Client", "Limits", "accept_loop", "make_room", "read_lines"]
+__all__ = ["Client", "Limits", "accept_loop", "mac_matches", "mac_of", "make_room", "read_lines"]
 
 LOG = logging.getLogger("trackpilot.server")
 ACCEPT_RETRY_S = 0.5  # after the accept failed for lack of resources (too many open files)
 LAGGING_MESSAGES = 16  # queued for a client: about a second behind, it may be evicted
+
+
+def mac_of(secret: bytes, nonce: str) -> str:
+    """A client's proof that it holds the secret: HMAC-SHA256 over the server's nonce."""
+    return hmac.new(secret, nonce.encode(), hashlib.sha256).hexdigest()
+
+
+def mac_matches(secret: bytes, nonce: str, mac: object) -> bool:
+    """Whether ``mac`` is the secret's over ``nonce`` (in constant time; compare_digest
+    takes ASCII strings only)."""
+    return (
+        isinstance(mac, str) and mac.isascii() and hmac.compare_digest(mac, mac_of(secret, nonce))
+    )
 
 
 @dataclass(frozen=True)

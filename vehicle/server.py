@@ -30,8 +30,6 @@ closes an unauthenticated connection, and a message rate per client
 from __future__ import annotations
 
 import contextlib
-import hashlib
-import hmac
 import ipaddress
 import json
 import queue
@@ -42,7 +40,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from vehicle.clients import Client, Limits, accept_loop, make_room, read_lines
+from vehicle.clients import Client, Limits, accept_loop, mac_matches, make_room, read_lines
 from vehicle.commands import Command, EStop, Fix, Reset, Stop
 from vehicle.io import Outputs
 from vehicle.pose import Pose
@@ -355,18 +353,10 @@ class VehicleServer:
             client.close()
             return
         secret = self.config.secret
-        if secret:
-            expected = hmac.new(secret, client.nonce.encode(), hashlib.sha256).hexdigest()
-            mac = message.get("mac")
-            # compare_digest takes ASCII strings only.
-            if (
-                not isinstance(mac, str)
-                or not mac.isascii()
-                or not hmac.compare_digest(mac, expected)
-            ):
-                client.send({"type": "error", "reason": "authentication failed"})
-                client.close()
-                return
+        if secret and not mac_matches(secret, client.nonce, message.get("mac")):
+            client.send({"type": "error", "reason": "authentication failed"})
+            client.close()
+            return
         client.authenticated = True
         client.last_heartbeat = time.monotonic()
         client.send({"type": "auth_ok"})

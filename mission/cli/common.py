@@ -25,6 +25,7 @@ __all__ = [
     "predict_option",
     "read_calibrated_unit",
     "read_calibration",
+    "read_secret",
     "say",
     "valid_plan",
 ]
@@ -49,6 +50,19 @@ class ExitCode(IntEnum):
     COLLISION = 7  # the simulated vehicle touched a wall, an obstacle or the boundary
     INTEGRITY = 8  # the uncertainty no longer fit the room, no check restored it
     INTERRUPTED = 130  # Ctrl-C: a controlled stop
+
+
+def read_secret(path: Path | None) -> bytes | None:
+    """A shared secret from its file (16 characters at least), or exit 2 saying why."""
+    if path is None:
+        return None
+    try:
+        data = path.read_bytes().strip()
+    except OSError as exc:
+        raise fail(f"cannot read the secret file {path}: {exc.strerror or exc}") from None
+    if len(data) < 16:
+        raise fail(f"the secret in {path} is too short: use at least 16 characters")
+    return data
 
 
 def say(message: str) -> None:

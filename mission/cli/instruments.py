@@ -14,7 +14,7 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from mission.cli.common import ExitCode, fail, say
+from mission.cli.common import ExitCode, fail, read_secret, say
 from mission.fix_feed import InstrumentRig
 from mission.instrument_config import InstrumentConfig, load_instrument_config
 from mission.links import VehicleLink
@@ -48,18 +48,6 @@ def _config(path: Path) -> InstrumentConfig:
     if loaded.setup is None:
         raise fail(f"{path} is not a usable total-station set-up: fix the errors above")
     return loaded
-
-
-def _secret(path: Path | None) -> bytes | None:
-    if path is None:
-        return None
-    try:
-        secret = path.read_bytes().strip()
-    except OSError as exc:
-        raise fail(f"cannot read the secret file {path}: {exc.strerror or exc}") from None
-    if len(secret) < 16:
-        raise fail(f"the secret in {path} is {len(secret)} characters; use 16 at least")
-    return secret
 
 
 # --- a run's instruments ---------------------------------------------------------------
@@ -104,7 +92,7 @@ def open_robot(address: str, secret_file: Path | None) -> TcpRobot:
     except ValueError as exc:
         raise fail(f"--robot: {exc}") from None
     try:
-        robot = TcpRobot.connect(host, port, secret=_secret(secret_file))
+        robot = TcpRobot.connect(host, port, secret=read_secret(secret_file))
     except RobotRefused as exc:
         raise fail(f"{exc}; nothing moved", ExitCode.FAILED) from None
     say(f"robot {robot.name} at {host}:{port}: arm {robot.arm}")
@@ -232,7 +220,7 @@ def robot_serve(
             "robot serve needs --sim: trackpilot drives a real robot through its controller's "
             "own server speaking docs/robot-protocol.md"
         )
-    secret = _secret(secret_file)
+    secret = read_secret(secret_file)
     if not is_loopback(bind) and secret is None:
         raise fail(f"serving beyond loopback ({bind}) needs --secret-file")
     faults = RobotFaults(frozenset(fail_station or ()), frozenset(silent_at or ()), never_stow)

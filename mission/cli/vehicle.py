@@ -13,7 +13,7 @@ import can
 import typer
 
 from mission.cli.common import err as _err
-from mission.cli.common import fail, say
+from mission.cli.common import fail, read_secret, say
 from mission.cli.common import out as _out
 from mission.hardware import IoKind, ServedIO, open_served_io, probe_lines, probe_vehicle
 from mission.links import LinkStatus
@@ -36,18 +36,6 @@ VehicleOpt = Annotated[str, typer.Option("--vehicle", help="tcp://HOST:PORT of t
 SecretOpt = Annotated[
     Path | None, typer.Option(help="File with the shared secret.", show_default=False)
 ]
-
-
-def _secret(path: Path | None) -> bytes | None:
-    if path is None:
-        return None
-    try:
-        data = path.read_bytes().strip()
-    except OSError as exc:
-        raise fail(f"cannot read the secret file {path}: {exc.strerror or exc}") from None
-    if len(data) < 16:
-        raise fail(f"the secret in {path} is too short: use at least 16 characters")
-    return data
 
 
 IO_KINDS = tuple(k.value for k in IoKind)
@@ -184,7 +172,7 @@ def serve(
         config = ServerConfig(
             bind=bind,
             port=port,
-            secret=_secret(secret_file),
+            secret=read_secret(secret_file),
             unit=unit_id or default_unit,
             speedup=speedup,
         )
@@ -262,7 +250,7 @@ def _connect(vehicle: str, secret_file: Path | None, *, control: str | None = No
     holder, while another client holds it)."""
     try:
         host, port = parse_address(vehicle)
-        return TcpLink.connect(host, port, secret=_secret(secret_file), holder=control)
+        return TcpLink.connect(host, port, secret=read_secret(secret_file), holder=control)
     except ControlRefused as exc:
         raise fail(f"not now: {exc}", 1) from None
     except (OSError, ValueError) as exc:
