@@ -664,7 +664,9 @@ class Executor:
         elif outcome.kind == "link_lost":
             cause, advice = StopCause.LINK, "restore the link, then resume"
         elif outcome.robot:
-            cause, advice = StopCause.ROBOT, "resolve it, then resume (or use --skip-failed)"
+            # --skip-failed passes over failed work, not over an arm left out.
+            skip = " (or use --skip-failed)" if isinstance(step, WorkStep) else ""
+            cause, advice = StopCause.ROBOT, f"resolve it, then resume{skip}"
         elif outcome.kind in ("estop", "fault"):
             cause, advice = StopCause.VEHICLE, "reset the vehicle, then resume"
         else:

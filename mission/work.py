@@ -68,7 +68,7 @@ def robot_holds(
             return Outcome(
                 "failed",
                 f"the robot has not reported its arm stowed within {STOW_WAIT_S:.0f} s: the "
-                "vehicle does not move (stow the arm, then resume)",
+                "vehicle does not move until it is",
                 status,
                 robot=True,
             )
