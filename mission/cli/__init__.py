@@ -7,6 +7,7 @@ import sys
 import typer
 
 from mission.cli import calibrate as calibrate_command
+from mission.cli import imports as import_commands
 from mission.cli import instruments as instrument_commands
 from mission.cli import plan as plan_commands
 from mission.cli import planner as planner_commands
@@ -30,6 +31,7 @@ app.command("predict")(predict_command.predict)
 app.command("calibrate")(calibrate_command.calibrate)
 plan_commands.app.command("optimise")(planner_commands.optimise)
 plan_commands.app.command("route")(planner_commands.route)
+plan_commands.app.command("import")(import_commands.import_command)
 app.add_typer(plan_commands.app, name="plan")
 app.add_typer(sim_commands.app, name="sim")
 app.add_typer(vehicle_commands.app, name="vehicle")

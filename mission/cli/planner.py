@@ -91,7 +91,8 @@ def _load(path: Path) -> tuple[Plan, str]:
     return loaded.plan, source
 
 
-def _write(path: Path, text: str) -> None:
+def write_atomically(path: Path, text: str) -> None:
+    """``text`` to ``path`` through a temporary file: never half a file; exit 2 saying why."""
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
         tmp.write_text(text, encoding="utf-8")
@@ -182,7 +183,7 @@ def _carry_out(
     except PlanningError as exc:
         _err.print(f"{path}: error: {exc}", markup=False, highlight=False)
         raise typer.Exit(1) from None
-    _write(output, outcome.text)
+    write_atomically(output, outcome.text)
     if show_order and not as_json:
         _out.print(f"order: {' -> '.join(outcome.order)}", markup=False, highlight=False)
     _print(outcome, output, path, time.perf_counter() - began, as_json)
@@ -261,7 +262,7 @@ def _accuracy(path: Path, output: Path, within: float | None, runs: int, as_json
     except PlanningError as exc:
         _err.print(f"{path}: error: {exc}", markup=False, highlight=False)
         raise typer.Exit(1) from None
-    _write(output, outcome.text)
+    write_atomically(output, outcome.text)
     seconds = time.perf_counter() - began
     report = outcome.report()
     report["output"] = str(output)
