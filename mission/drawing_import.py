@@ -18,6 +18,7 @@ a file ezdxf cannot read even with its recovery.
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import json
 import math
@@ -53,13 +54,14 @@ class ImportOptions:
     """Which layers and blocks mean what (the command's options)."""
 
     boundary: str
-    stations: str
+    stations: str | None = None
     walls: str | None = None
     obstacles: tuple[str, ...] = ()
     station_block: str = "STATION"
     start_block: str = "START"
     units: str | None = None  # overrides the drawing's header
     name: str | None = None
+    points: Path | None = None  # the surveyor's CSV: name,x,y,z,description (metres)
 
 
 @dataclass
@@ -212,6 +214,7 @@ class _Site:
     obstacles: list[str] = field(default_factory=list)
     stations: list[str] = field(default_factory=list)
     start: str = ""
+    landmarks: list[str] = field(default_factory=list)
     ignored: Counter[str] = field(default_factory=Counter)
 
 
@@ -283,6 +286,7 @@ def _obstacles(d: _Drawing, layer: str, scale: float, site: _Site) -> None:
 
 def _stations(d: _Drawing, opts: ImportOptions, scale: float, site: _Site) -> None:
     seen: dict[str, str] = {}
+    assert opts.stations is not None
     for e in d.entities(opts.stations):
         if e.dxftype() != "INSERT" or e.dxf.name.lower() != opts.station_block.lower():
             site.ignored[f"{e.dxftype()} on {opts.stations}"] += 1
@@ -316,11 +320,56 @@ def _stations(d: _Drawing, opts: ImportOptions, scale: float, site: _Site) -> No
                 ) from None
             parts.append(f"duration: {_num(duration)}")
         site.stations.append(f"  - {{{', '.join(parts)}}}   # {_handle(e)}")
-    if not site.stations:
+    if not seen:
         raise DrawingError(
             f"{d.path}: layer {opts.stations!r} has no insert of the station block "
             f"{opts.station_block!r}: name the block with --station-block"
         )
+
+
+def _points_file(path: Path, site: _Site) -> None:
+    """The surveyor's points, ``name,x,y,z,description`` in metres: a row described
+    ``control ...`` is a control point (a mark the robot can sight: a landmark), any
+    other a station, its description the work. A header row is skipped."""
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DrawingError(f"{path}: cannot be read: {exc}") from None
+    known = {line.split("id: ")[1].split(",")[0] for line in site.stations}
+    rows = list(csv.reader(text.splitlines()))
+    for n, row in enumerate(rows, start=1):
+        if not row or not "".join(row).strip() or row[0].lstrip().startswith("#"):
+            continue
+        if n == 1 and row[0].strip().lower() == "name":
+            continue
+        if len(row) < 3:
+            raise DrawingError(
+                f"{path}:{n}: {len(row)} fields; a point is name,x,y[,z,description]"
+            )
+        name, description = row[0].strip(), (row[4].strip() if len(row) > 4 else "")
+        try:
+            x, y = float(row[1]), float(row[2])
+        except ValueError:
+            raise DrawingError(
+                f"{path}:{n}: x and y must be numbers (metres), not {row[1:3]}"
+            ) from None
+        if not name or not (math.isfinite(x) and math.isfinite(y)):
+            raise DrawingError(f"{path}:{n}: a point needs a name and finite x, y")
+        where = f"# {path.name}:{n}"
+        if description.lower().startswith("control"):
+            site.landmarks.append(
+                f"    - {{id: {json.dumps(name)}, mark: [{_num(x)}, {_num(y)}]}}   {where}"
+            )
+            continue
+        if json.dumps(name) in known:
+            raise DrawingError(f"{path}:{n}: station {name!r} is in the drawing too: give it once")
+        known.add(json.dumps(name))
+        work = f", work: {json.dumps(description)}" if description else ""
+        site.stations.append(
+            f"  - {{id: {json.dumps(name)}, at: [{_num(x)}, {_num(y)}]{work}}}   {where}"
+        )
+    if not site.stations:
+        raise DrawingError(f"{path}: no station in the points (every row is a control point)")
 
 
 def _start(d: _Drawing, block: str, scale: float, site: _Site) -> None:
@@ -346,7 +395,9 @@ def import_drawing(path: Path, opts: ImportOptions) -> ImportResult:
     doc, repaired = _read(path)
     scale, unit = _scale(doc, opts.units, path)
     d = _Drawing(doc, path)
-    mapped = [opts.boundary, opts.stations, *([opts.walls] if opts.walls else []), *opts.obstacles]
+    if opts.stations is None and opts.points is None:
+        raise DrawingError("give the stations: --stations LAYER, or --points CSV, or both")
+    mapped = [opts.boundary, *(x for x in (opts.stations, opts.walls) if x), *opts.obstacles]
     counts = {layer: len(d.entities(layer)) for layer in mapped}
     empty = [layer for layer, n in counts.items() if n == 0]
     if empty:
@@ -360,7 +411,10 @@ def import_drawing(path: Path, opts: ImportOptions) -> ImportResult:
         _walls(d, opts.walls, scale, site)
     for layer in opts.obstacles:
         _obstacles(d, layer, scale, site)
-    _stations(d, opts, scale, site)
+    if opts.stations is not None:
+        _stations(d, opts, scale, site)
+    if opts.points is not None:
+        _points_file(opts.points, site)
     _start(d, opts.start_block, scale, site)
     text = _render(path, opts, unit, site)
     return ImportResult(
@@ -389,5 +443,7 @@ def _render(path: Path, opts: ImportOptions, unit: str, site: _Site) -> str:
         lines += ["  walls:", *site.walls]
     if site.obstacles:
         lines += ["  obstacles:", *site.obstacles]
+    if site.landmarks:
+        lines += ["  landmarks:", *site.landmarks]
     lines += [site.start, "stations:", *site.stations]
     return "\n".join(lines) + "\n"

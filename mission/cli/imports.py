@@ -20,8 +20,10 @@ def import_command(
     boundary: Annotated[
         str, typer.Option(help="Layer of the site's boundary (a closed polyline).")
     ],
-    stations: Annotated[str, typer.Option(help="Layer of the station blocks.")],
     output: Output,
+    stations: Annotated[
+        str | None, typer.Option(help="Layer of the station blocks.", show_default=False)
+    ] = None,
     walls: Annotated[
         str | None,
         typer.Option(help="Layer of the walls (centre lines; closed outlines: obstacles)."),
@@ -41,6 +43,14 @@ def import_command(
     name: Annotated[
         str | None, typer.Option(help="The plan's name (default: the file's).", show_default=False)
     ] = None,
+    points: Annotated[
+        Path | None,
+        typer.Option(
+            help="The surveyor's points (CSV: name,x,y,z,description, metres): stations, "
+            "and control points (description 'control...') as landmarks.",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Make a stations-only site file from a DXF drawing, for `plan route`."""
     layers = tuple(part.strip() for part in (obstacles or "").split(",") if part.strip())
@@ -53,6 +63,7 @@ def import_command(
         start_block=start_block,
         units=units,
         name=name,
+        points=points,
     )
     try:
         result = import_drawing(drawing, opts)

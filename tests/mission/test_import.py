@@ -173,3 +173,40 @@ def test_a_damaged_or_empty_drawing_is_refused(tmp_path):
     assert result.exit_code == 1 and "not a DXF drawing" in result.output
     result, out = imported(tmp_path, tmp_path / "absent.dxf")
     assert result.exit_code == 1 and "cannot be read" in result.output
+
+
+def test_the_surveyors_points_add_stations_and_control_marks(tmp_path):
+    points = tmp_path / "points.csv"
+    points.write_text(
+        "name,x,y,z,description\nQ1,4.0,9.0,0.0,sleeve\nCP7,0.5,11.5,0.0,control point\n"
+        "Q2,17.0,9.0,0.0,\n",
+        "utf-8",
+    )
+    dxf = drawing(tmp_path / "floor.dxf")
+    result, site = imported(tmp_path, dxf, "--points", str(points))
+    assert result.exit_code == 0, result.output
+    plan = load_plan(site).plan
+    assert [t.id for t in plan.targets] == ["P1", "P2", "P3", "Q1", "Q2"]
+    q1 = next(t for t in plan.targets if t.id == "Q1")
+    assert q1.at == (4, 9) and q1.work == "sleeve" and q1.heading_rad is None
+    assert [(lm.id, lm.kind, lm.points) for lm in plan.site.landmarks] == [
+        ("CP7", "mark", ((0.5, 11.5),))
+    ]
+    assert "# points.csv:2" in site.read_text("utf-8")
+    routed = tmp_path / "plan.yaml"
+    assert runner.invoke(app, ["plan", "route", str(site), "-o", str(routed)]).exit_code == 0
+
+
+@pytest.mark.parametrize(
+    "rows, says",
+    [
+        ("Q1,4.0,abc,0,\n", "points.csv:1: x and y must be numbers"),
+        ("Q1,4.0\n", "points.csv:1: 2 fields"),
+        ("P1,4.0,9.0,0,drill\n", "station 'P1' is in the drawing too"),
+    ],
+)
+def test_bad_point_lists_are_refused_at_their_row(tmp_path, rows, says):
+    points = tmp_path / "points.csv"
+    points.write_text(rows, "utf-8")
+    result, out = imported(tmp_path, drawing(tmp_path / "f.dxf"), "--points", str(points))
+    assert result.exit_code == 1 and says in result.output and not out.exists()
