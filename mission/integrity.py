@@ -156,7 +156,7 @@ class IntegrityKeeper:
 
     def __post_init__(self) -> None:
         boundary, things, _ = site_geometry(self.plan)
-        self._blockers = [(t.name, t.geometry) for t in things]
+        self._blockers = [(t.name, t.geometry) for t in things if t.kind.solid]
         vehicle = self.plan.vehicle
 
         def line_room(start: Pose, end: Pose) -> float:

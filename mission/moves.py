@@ -38,7 +38,8 @@ def command_for(
         remaining = (target.x_m - status.x_m) * c + (target.y_m - status.y_m) * s
         if abs(remaining) < MIN_MOVE_M:
             return None
-        return Line(remaining, target) if hold_line else Line(remaining)
+        speed = step.command.speed_mps
+        return Line(remaining, target if hold_line else None, speed)
     if isinstance(step, TurnStep):
         if not resumed and not hold_line:
             return step.command

@@ -231,7 +231,8 @@ def station_prediction(
 def contact_probe(plan: Plan, margin_m: float = CONTACT_MARGIN_M) -> tuple[ContactProbe, list[str]]:
     """The batch simulator's probe of the plan's site (footprints ``margin_m`` larger
     than the plan's vehicle), and the names its indices stand for."""
-    boundary, things, _ = site_geometry(plan)
+    boundary, solids, _ = site_geometry(plan)
+    things = [t for t in solids if t.kind.solid]  # a keep-out zone is nothing to touch
     names = [t.name for t in things]
     geometries = [t.geometry for t in things]
     if boundary is not None:

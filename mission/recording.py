@@ -66,6 +66,7 @@ ENTITY_PATHS = {
     "site/plan/boundary": "the free floor's outline",
     "site/plan/walls": "interior walls, drawn at their thickness",
     "site/plan/obstacles": "obstacles, labelled",
+    "site/plan/zones": "keep-out (red), slow (amber) and no-legs (blue) zones, labelled",
     "site/plan/route": "the planned route's centre path",
     "site/plan/swept": "the outline of the footprint swept along the route",
     "site/plan/stations": "the stations where the plan puts them, labelled",
@@ -93,6 +94,7 @@ _GREY = (120, 120, 120)
 _WALL = (70, 70, 70)
 _PREDICTED = (150, 60, 200)  # predicted 95 % error ellipses
 _OBSTACLE = (140, 100, 40)
+_ZONE = {"keep-out": (224, 48, 30), "slow": (224, 168, 0), "no-legs": (47, 111, 208)}
 _ROUTE = (30, 95, 170)
 _SWEPT = (120, 170, 220)
 _EST = (30, 95, 230)
@@ -295,6 +297,18 @@ class Recorder:
                     colors=[_OBSTACLE],
                     radii=[0.03],
                     labels=[o.name.removeprefix("obstacle ").strip("'") for o in obstacles],
+                ),
+                static=True,
+            )
+        zones = [z for z in plan.site.zones if len(set(z.polygon)) >= 3]
+        if zones:
+            rec.log(
+                "site/plan/zones",
+                rr.LineStrips2D(
+                    [[*z.polygon, z.polygon[0]] for z in zones],
+                    colors=[_ZONE.get(z.kind, _GREY) for z in zones],
+                    radii=[0.03],
+                    labels=[f"{z.name} ({z.kind})" for z in zones],
                 ),
                 static=True,
             )

@@ -82,7 +82,7 @@ def site_solids(plan: Plan) -> SiteSolids:
     obstacles and boundary the checker names, and the footprint the plan gives."""
     boundary, things, _ = site_geometry(plan)
     return SiteSolids(
-        [Solid(t.name, t.geometry) for t in things],
+        [Solid(t.name, t.geometry) for t in things if t.kind.solid],
         boundary,
         length_m=plan.vehicle.length_m,
         width_m=plan.vehicle.width_m,

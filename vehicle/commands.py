@@ -40,6 +40,8 @@ class Line:
 
     distance_m: float
     reference: Pose | None = None
+    # A lower cruise speed for this line (a plan's slow zone); None: the controller's.
+    speed_mps: float | None = None
 
 
 @dataclass(frozen=True, slots=True)

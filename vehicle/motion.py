@@ -78,8 +78,15 @@ class LinearMove:
         *,
         cross_track_per_m: float = 0.0,
         reference: Pose | None = None,
+        speed_limit_mps: float | None = None,
     ) -> None:
         self.distance_m = distance_m
+        # A slow zone's limit lowers the cruise speed; the ramp keeps its time.
+        self._cruise_mps = (
+            params.cruise_speed_mps
+            if speed_limit_mps is None
+            else min(params.cruise_speed_mps, speed_limit_mps)
+        )
         self._cross_track_per_m = cross_track_per_m
         self._reference = reference
         self._start = self._on_reference(start)
@@ -120,7 +127,7 @@ class LinearMove:
     def request_stop(self, elapsed_s: float) -> None:
         """Ramp down from the current order instead of going on to the goal."""
         if self._ramp_down is None:
-            decel = self._params.cruise_speed_mps / self._params.ramp_time_s
+            decel = self._cruise_mps / self._params.ramp_time_s
             self._ramp_down = _RampDown(self._last_speed, elapsed_s, decel)
 
     def step(
@@ -138,7 +145,7 @@ class LinearMove:
         speed = profile_speed(
             elapsed_s=elapsed_s,
             remaining=remaining,
-            cruise=p.cruise_speed_mps,
+            cruise=self._cruise_mps,
             ramp_time_s=p.ramp_time_s,
             creep=p.creep_speed_mps,
             creep_distance=p.creep_distance_m,

@@ -67,6 +67,7 @@ class ActiveMove:
                 p.geometry.track_distance_m,
                 cross_track_per_m=p.improved.cross_track_per_m,
                 reference=command.reference,
+                speed_limit_mps=command.speed_mps,
             )
             return
         self.awaiting_bias = True  # the paper's bias estimate just before a turn

@@ -54,15 +54,13 @@ def encode_line(message: dict[str, Any]) -> bytes:
 
 def encode_command(command: Command) -> dict[str, Any]:
     match command:
-        case Line(distance_m=d, reference=None):
-            return {"kind": "line", "distance_m": d}
-        case Line(distance_m=d, reference=ref):
-            assert ref is not None
-            return {
-                "kind": "line",
-                "distance_m": d,
-                "reference": {"x_m": ref.x_m, "y_m": ref.y_m, "heading_rad": ref.heading_rad},
-            }
+        case Line(distance_m=d, reference=ref, speed_mps=v):
+            line: dict[str, Any] = {"kind": "line", "distance_m": d}
+            if ref is not None:
+                line["reference"] = {"x_m": ref.x_m, "y_m": ref.y_m, "heading_rad": ref.heading_rad}
+            if v is not None:
+                line["speed_mps"] = v
+            return line
         case Fix(measurements=ms):
             return {"kind": "fix", "measurements": [_encode_measurement(m) for m in ms]}
         case Turn(angle_rad=a, radius_m=r):
@@ -141,9 +139,10 @@ def decode_command(data: object) -> Command:
         d = _number(data, "distance_m")
         assert d is not None
         ref = data.get("reference")
-        if ref is None:
-            return Line(d)
-        return Line(d, _pose(ref, "reference"))
+        speed = _number(data, "speed_mps", optional=True)
+        if speed is not None and speed <= 0.0:
+            raise ProtocolError("'speed_mps' must be a positive number of m/s")
+        return Line(d, None if ref is None else _pose(ref, "reference"), speed)
     if kind == "fix":
         items = data.get("measurements")
         if not isinstance(items, list) or not items:

@@ -37,6 +37,7 @@ from mission.fix_feed import InstrumentRig
 from mission.links import Capabilities, LinkStatus, VehicleLink
 from mission.missions import MissionRun, carry_out
 from mission.plan import compile_plan
+from mission.plan.check import keep_out_at
 from mission.plan.compile import Step
 from mission.plan.model import Plan
 from mission.robot_wire import TcpRobot
@@ -207,6 +208,7 @@ def run(
         robot=robot,
     )
     run_dir, meta, checkpoint = _open_run_dir(resume, out_dir, p, meta, len(steps))
+    _refuse_in_keep_out(p, checkpoint)
     link = _open_link(vehicle, p, meta, checkpoint, realtime, secret_file)
     rig, wired_robot = _open_instruments(link, p, meta, checkpoint, robot_secret_file)
     mission = MissionRun(
@@ -303,6 +305,19 @@ def _refuse_early(
         raise fail(
             f"{path} has landmark checks, and the robot protocol has no landmark sightings "
             "yet: run it with the simulated robot, or a plan without checks"
+        )
+
+
+def _refuse_in_keep_out(p: Plan, checkpoint: Checkpoint | None) -> None:
+    """Never start or resume with the vehicle's footprint in a keep-out zone."""
+    pose = checkpoint.estimated if checkpoint is not None else p.start.pose
+    zone = keep_out_at(p, pose)
+    if zone is not None:
+        raise fail(
+            f"the vehicle stands in keep-out zone '{zone.name}' (its footprint at "
+            f"({pose.x_m:.2f}, {pose.y_m:.2f})): move it out under hand control, set its "
+            "pose, then resume; nothing moved",
+            ExitCode.FAILED,
         )
 
 

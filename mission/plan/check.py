@@ -19,11 +19,28 @@ from mission.plan import accuracy
 from mission.plan.findings import Finding, Mark
 from mission.plan.geometry import ItemGeometry, footprint, trace_route
 from mission.plan.landmarks import SightingParams, sight_problem, unfixed_axis
-from mission.plan.model import CheckItem, LineItem, Plan, StationItem, TurnItem, describe_item
+from mission.plan.model import (
+    CheckItem,
+    LineItem,
+    Plan,
+    StationItem,
+    TurnItem,
+    Zone,
+    describe_item,
+)
 from vehicle.params import ControllerParams
 from vehicle.pose import Pose, wrap_angle
 
-__all__ = ["CheckResult", "EstimateParams", "Summary", "Thing", "check_plan", "site_geometry"]
+__all__ = [
+    "CheckResult",
+    "EstimateParams",
+    "Summary",
+    "Thing",
+    "check_plan",
+    "keep_out_at",
+    "site_geometry",
+    "zone_polygons",
+]
 
 AT_TOLERANCE_M = 0.001  # plan-format.md: the route must reach a station's `at` within 1 mm
 MAX_FINDINGS_PER_ITEM = 10
@@ -46,6 +63,12 @@ class ThingKind(Enum):
 
     WALL = "wall"
     OBSTACLE = "obstacle"
+    KEEP_OUT = "keep-out"  # a zone: kept clear like an obstacle, but nothing to touch
+
+    @property
+    def solid(self) -> bool:
+        """Something the vehicle would touch (and that blocks a line of sight)."""
+        return self is not ThingKind.KEEP_OUT
 
 
 @dataclass(frozen=True, slots=True)
@@ -175,7 +198,71 @@ def site_geometry(plan: Plan) -> tuple[shapely.Polygon | None, list[Thing], list
         body = line.buffer(site.wall_thickness_m / 2, cap_style="flat", join_style="mitre")
         name = f"wall {k + 1} (line {wall.mark.line})"
         things.append(Thing(name, body, wall.mark, ThingKind.WALL))
+    for zone in site.zones:
+        what = f"{zone.kind} zone '{zone.name}'"
+        polygon, errs = _polygon_findings(zone.polygon, zone.mark, what)
+        findings += errs
+        if polygon is not None and zone.kind == "keep-out":
+            things.append(Thing(what, polygon, zone.mark, ThingKind.KEEP_OUT))
     return boundary, things, findings
+
+
+def zone_polygons(plan: Plan, kind: str) -> list[tuple[Zone, shapely.Polygon]]:
+    """The plan's zones of ``kind`` with their polygons (the valid ones)."""
+    out = []
+    for zone in plan.site.zones:
+        if zone.kind == kind:
+            polygon = shapely.Polygon(zone.polygon)
+            if polygon.is_valid and polygon.area > 0.0:
+                out.append((zone, polygon))
+    return out
+
+
+def keep_out_at(plan: Plan, pose: Pose) -> Zone | None:
+    """The keep-out zone the vehicle's footprint at ``pose`` stands in, if any."""
+    hull = shapely.Polygon(footprint(pose, plan.vehicle.length_m, plan.vehicle.width_m))
+    return next(
+        (z for z, polygon in zone_polygons(plan, "keep-out") if hull.intersects(polygon)), None
+    )
+
+
+def _zone_findings(plan: Plan, items: list[ItemGeometry], sweep: _Sweep) -> list[Finding]:
+    """At each zone's line: the route items that enter a keep-out zone, the stations
+    that stand in a no-legs zone."""
+    findings: list[Finding] = []
+    for zone, polygon in zone_polygons(plan, "keep-out"):
+        inside = shapely.intersects(sweep.hulls, polygon)
+        overlap: dict[int, float] = {}
+        for h in np.flatnonzero(inside):
+            k = int(sweep.owner[h])
+            area = float(shapely.intersection(sweep.hulls[h], polygon).area)
+            overlap[k] = max(overlap.get(k, 0.0), area)
+        for k, depth in sorted(overlap.items()):
+            who = "the start footprint" if k < 0 else describe_item(items[k].item)
+            findings.append(
+                Finding.at(
+                    zone.mark,
+                    "error",
+                    f"keep-out zone '{zone.name}' is entered by {who} ({depth:.2f} m² of the "
+                    "swept footprint): route around it (trackpilot plan optimise)",
+                )
+            )
+    length, width = plan.vehicle.length_m, plan.vehicle.width_m
+    for zone, polygon in zone_polygons(plan, "no-legs"):
+        for g in items:
+            if isinstance(g.item, StationItem):
+                legs = shapely.Polygon(footprint(g.after, length, width))
+                if legs.intersects(polygon):
+                    findings.append(
+                        Finding.at(
+                            zone.mark,
+                            "error",
+                            f"no-legs zone '{zone.name}': station {g.item.id} (line "
+                            f"{g.item.mark.line}) would put the legs down in it: move the "
+                            "station out of the zone",
+                        )
+                    )
+    return findings
 
 
 def straight_clearance_m(
@@ -235,6 +322,7 @@ def check_plan(
     findings += _clearance_findings(plan, items, things, sweep)
     findings += _station_findings(plan, items)
     findings += _envelope_findings(plan, items, boundary, things)
+    findings += _zone_findings(plan, items, sweep)
     findings += _check_findings(plan, items, things)
     desk = accuracy.desk_accuracy(
         plan,
@@ -513,7 +601,7 @@ def _check_findings(plan: Plan, items: list[ItemGeometry], things: list[Thing]) 
     and that fix the position in both axes."""
     findings: list[Finding] = []
     known = [lm.id for lm in plan.site.landmarks]
-    blockers = [(t.name, t.geometry) for t in things]
+    blockers = [(t.name, t.geometry) for t in things if t.kind.solid]
     params = SightingParams()
     for g in items:
         item = g.item

@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import ClassVar
 
+import shapely
+
 from mission.plan.geometry import ItemGeometry
 from mission.plan.model import CheckItem, LineItem, Plan, RouteItem, StationItem, TurnItem
 from vehicle.commands import LegsDown, LegsUp, Line, SetPose, Turn
@@ -64,7 +66,9 @@ class LineStep(_Step):
         return self.line
 
     def describe(self) -> str:
-        return f"line {self.line.distance_m:+g} m"
+        speed = self.command.speed_mps
+        slow = "" if speed is None else f" at {speed:g} m/s"
+        return f"line {self.line.distance_m:+g} m{slow}"
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,10 +147,18 @@ def compile_plan(plan: Plan, items: list[ItemGeometry]) -> list[Step]:
     """The mission's steps; ``items`` is ``trace_route(plan, ...)``."""
     start = plan.start.pose
     steps: list[Step] = [SetPoseStep(0, start, SetPose(start))]
+    slow = [
+        (shapely.Polygon(z.polygon), z.speed_mps)
+        for z in plan.site.zones
+        if z.kind == "slow" and z.speed_mps is not None and len(set(z.polygon)) >= 3
+    ]
     for g in items:
         item, at = g.item, g.after
         if isinstance(item, LineItem):
-            steps.append(LineStep(len(steps), at, item, Line(item.distance_m)))
+            # A line whose swept footprint enters a slow zone runs at its speed throughout.
+            limits = [v for zone, v in slow if any(zone.intersects(h) for h in g.hulls)]
+            line = Line(item.distance_m, speed_mps=min(limits) if limits else None)
+            steps.append(LineStep(len(steps), at, item, line))
         elif isinstance(item, TurnItem):
             turn = Turn(item.angle_rad, item.radius_m or plan.vehicle.turn_radius_m)
             steps.append(TurnStep(len(steps), at, item, turn))

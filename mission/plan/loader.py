@@ -32,6 +32,7 @@ from mission.plan.model import (
     TurnItem,
     VehicleSpec,
     Wall,
+    Zone,
 )
 from mission.plan.source import Node, NodeMap, NodeScalar, NodeSeq, parse_yaml, read_text
 from vehicle.pose import Pose
@@ -401,7 +402,10 @@ def _read_version(r: _Reader, node: Node) -> int:
 
 def _read_site(r: _Reader, node: Node) -> Site:
     found = r.mapping(
-        node, "site", ("boundary",), ("walls", "wall_thickness", "obstacles", "landmarks")
+        node,
+        "site",
+        ("boundary",),
+        ("walls", "wall_thickness", "obstacles", "landmarks", "zones"),
     )
     tries = _Tries()
     landmarks: tuple[Landmark, ...] = ()
@@ -436,6 +440,12 @@ def _read_site(r: _Reader, node: Node) -> Site:
             (),
         )
         obstacles = tries.each(lambda item, i: _read_obstacle(r, item, i), obstacle_nodes)
+    zones: list[Zone] = []
+    if "zones" in found:
+        zone_nodes: Sequence[Node] = tries(
+            lambda: r.sequence(found["zones"][1], "zones", max_items=MAX_POLYGON_POINTS), ()
+        )
+        zones = tries.each(lambda item, i: _read_zone(r, item, i), zone_nodes)
     tries.check()
     if "boundary" not in found:
         raise _Invalid()
@@ -446,7 +456,45 @@ def _read_site(r: _Reader, node: Node) -> Site:
         wall_thickness_m=thickness,
         obstacles=tuple(obstacles),
         landmarks=landmarks,
+        zones=tuple(zones),
     )
+
+
+ZONE_KINDS = ("keep-out", "slow", "no-legs")
+
+
+def _read_zone(r: _Reader, node: Node, i: int) -> Zone:
+    what = f"zone {i + 1}"
+    found = r.mapping(node, what, ("name", "kind", "polygon"), ("speed",))
+    tries = _Tries()
+    name = tries(lambda: r.text(found["name"][1], f"{what}: name", allow_numbers=True), "")
+    kind = tries(lambda: r.text(found["kind"][1], f"{what}: kind"), "")
+    if kind and kind not in ZONE_KINDS:
+        tries.failed = True
+        r.error(
+            found["kind"][1].mark,
+            f"{what}: kind must be one of {', '.join(ZONE_KINDS)}, not {kind!r}",
+        )
+    nothing: tuple[tuple[float, float], ...] = ()
+    polygon = tries(
+        lambda: r.points(found["polygon"][1], f"{what}: polygon", min_points=3), nothing
+    )
+    speed = None
+    if "speed" in found:
+        speed = tries(
+            lambda: r.number(
+                found["speed"][1], f"{what}: speed", low=0.0, low_open=True, high=0.07, unit="m/s"
+            ),
+            None,
+        )
+        if kind and kind != "slow":
+            tries.failed = True
+            r.error(found["speed"][0], f"{what}: only a slow zone has a speed; this one is {kind}")
+    elif kind == "slow":
+        tries.failed = True
+        r.error(node.mark, f"{what}: a slow zone needs speed, in m/s (at most the cruise 0.07)")
+    tries.check()
+    return Zone(name, kind, polygon, node.mark, speed)
 
 
 def _read_landmarks(r: _Reader, node: Node) -> tuple[Landmark, ...]:

@@ -26,6 +26,7 @@ __all__ = [
     "TurnItem",
     "VehicleSpec",
     "Wall",
+    "Zone",
 ]
 
 Point = tuple[float, float]
@@ -46,6 +47,18 @@ class Obstacle:
     name: str
     polygon: tuple[Point, ...]
     mark: Mark
+
+
+@dataclass(frozen=True, slots=True)
+class Zone:
+    """An area with a rule: ``keep-out`` (the footprint never enters), ``slow`` (lines
+    that enter it run at ``speed_mps`` at most), ``no-legs`` (no station in it)."""
+
+    name: str
+    kind: str  # "keep-out", "slow" or "no-legs"
+    polygon: tuple[Point, ...]
+    mark: Mark
+    speed_mps: float | None = None  # slow zones only
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,6 +93,7 @@ class Site:
     wall_thickness_m: float = 0.15
     obstacles: tuple[Obstacle, ...] = ()
     landmarks: tuple[Landmark, ...] = ()
+    zones: tuple[Zone, ...] = ()
 
     def landmark(self, landmark_id: str) -> Landmark | None:
         return next((lm for lm in self.landmarks if lm.id == landmark_id), None)

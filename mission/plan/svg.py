@@ -100,6 +100,7 @@ def render_svg(
     w, h = WIDTH_PX, c.height
     _draw_background(c, site)
     _draw_route(c, result, swept_parts)
+    _draw_zones(c, plan)
     _draw_things(c, result)
     _draw_violations(c, plan, result)
     _draw_landmarks(c, plan)
@@ -148,9 +149,36 @@ def _draw_route(c: _Canvas, result: CheckResult, swept_parts: list[shapely.Geome
             )
 
 
+ZONE_STYLE = {  # fill, stroke: keep-out red, slow amber, no-legs blue
+    "keep-out": ("#e0301e", "#b0180c"),
+    "slow": ("#e0a800", "#9a7400"),
+    "no-legs": ("#2f6fd0", "#1d4f9a"),
+}
+
+
+def _draw_zones(c: _Canvas, plan: Plan) -> None:
+    # Zones: translucent, dashed, labelled with their kind (and a slow zone's speed).
+    for zone in plan.site.zones:
+        if len(set(zone.polygon)) < 3:
+            continue
+        polygon = shapely.Polygon(zone.polygon)
+        fill, stroke = ZONE_STYLE.get(zone.kind, ("#888", "#555"))
+        c.add(
+            f'<path d="{c.path(polygon)}" fill="{fill}" fill-opacity="0.18" stroke="{stroke}" '
+            'stroke-width="1.5" stroke-dasharray="6 4"/>'
+        )
+        speed = f" {zone.speed_mps:g} m/s" if zone.speed_mps is not None else ""
+        px, py = c.xy(polygon.centroid.x, polygon.centroid.y)
+        c.text(
+            px, py + 4, f"{zone.name} ({zone.kind}{speed})", size=11, anchor="middle", fill=stroke
+        )
+
+
 def _draw_things(c: _Canvas, result: CheckResult) -> None:
-    # Walls and obstacles.
+    # Walls and obstacles (keep-out zones are drawn as zones).
     for thing in result.things:
+        if thing.kind is ThingKind.KEEP_OUT:
+            continue
         is_wall = thing.kind is ThingKind.WALL
         fill = "#555" if is_wall else "url(#hatch)"
         c.add(

@@ -96,7 +96,7 @@ def insert_checks(
     goal = plan.tolerance_m if within_m is None else within_m
     before = predict_plan(plan, checked, runs=runs, seed=seed)
     poses = {g.item.id: g.after for g in checked.items if isinstance(g.item, StationItem)}
-    blockers = [(t.name, t.geometry) for t in checked.things]
+    blockers = [(t.name, t.geometry) for t in checked.things if t.kind.solid]
     sighting = SightingParams()
     lines = source.splitlines(keepends=True)
     already = _checked_stations(plan)

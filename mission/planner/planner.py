@@ -15,8 +15,9 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import shapely
 
-from mission.plan.check import CheckResult, check_plan, site_geometry
+from mission.plan.check import CheckResult, check_plan, site_geometry, zone_polygons
 from mission.plan.findings import Finding
 from mission.plan.geometry import trace_route
 from mission.plan.loader import parse_plan
@@ -33,7 +34,7 @@ from mission.planner.writer import (
     render_route,
     splice_route,
 )
-from vehicle.params import GeometryParams
+from vehicle.params import GeometryParams, LinearMoveParams
 
 __all__ = ["Outcome", "PlanningError", "Target", "optimise_plan", "route_plan"]
 
@@ -141,6 +142,27 @@ class _Planner:
         except ValueError as exc:
             raise PlanningError(str(exc)) from None
         self._masks: dict[tuple[float, float], Masks] = {}
+        cruise = LinearMoveParams().cruise_speed_mps
+        # Slow zones as a cost: a line that enters one runs at its speed all along, the
+        # time lost counted as metres at cruise (mission/plan/compile.py).
+        self._slow = [
+            (polygon, cruise / zone.speed_mps - 1.0)
+            for zone, polygon in zone_polygons(plan, "slow")
+            if zone.speed_mps is not None and zone.speed_mps < cruise
+        ]
+        self._reach_m = 0.5 * math.hypot(plan.vehicle.length_m, plan.vehicle.width_m)
+
+    def slow_cost_m(self, leg: Leg) -> float:
+        """The time the leg's lines lose in slow zones, as metres at cruise speed."""
+        if not self._slow:
+            return 0.0
+        cost = 0.0
+        for (a, b), length in zip(leg.vertices(self.field), leg.lengths_m, strict=True):
+            swept = shapely.LineString([a, b]).buffer(self._reach_m)
+            penalties = [extra for zone, extra in self._slow if swept.intersects(zone)]
+            if penalties:
+                cost += abs(float(length)) * max(penalties)
+        return cost
 
     def need_m(self, extra_m: float) -> float:
         return self.plan.vehicle.clearance_m + self.params.margin_m + extra_m
@@ -158,6 +180,7 @@ class _Planner:
             potential
             + self.params.turn_weight_m * leg.turn_count
             + self.params.reversal_weight_m * reversals
+            + self.slow_cost_m(leg)
         )
 
     def search(
