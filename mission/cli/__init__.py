@@ -13,6 +13,7 @@ from mission.cli import plan as plan_commands
 from mission.cli import planner as planner_commands
 from mission.cli import predict as predict_command
 from mission.cli import replay as replay_command
+from mission.cli import report as report_command
 from mission.cli import run as run_command
 from mission.cli import sim as sim_commands
 from mission.cli import vehicle as vehicle_commands
@@ -29,6 +30,7 @@ app.command("replay")(replay_command.replay)
 app.command("validate")(plan_commands.validate)
 app.command("predict")(predict_command.predict)
 app.command("calibrate")(calibrate_command.calibrate)
+app.command("report")(report_command.report)
 plan_commands.app.command("optimise")(planner_commands.optimise)
 plan_commands.app.command("route")(planner_commands.route)
 plan_commands.app.command("import")(import_commands.import_command)

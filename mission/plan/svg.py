@@ -90,9 +90,11 @@ def render_svg(
     *,
     title: str | None = None,
     ellipses: dict[str, Ellipse] | None = None,
+    colours: dict[str, str] | None = None,
 ) -> str:
     """The SVG document for ``plan`` as checked in ``result``; ``ellipses`` (by station)
-    are the predicted 95 % error ellipses, drawn to scale about each station."""
+    are the predicted 95 % error ellipses, drawn to scale about each station;
+    ``colours`` (by station) override the stations' colours (an as-built's verdicts)."""
     site = shapely.Polygon(plan.site.boundary)
     swept_parts = [h for g in result.items for h in g.hulls]
     everything = shapely.union_all([site, *swept_parts])
@@ -106,7 +108,7 @@ def render_svg(
     _draw_landmarks(c, plan)
     _draw_checks(c, plan, result)
     _draw_start(c, plan)
-    _draw_stations(c, plan, result, ellipses)
+    _draw_stations(c, plan, result, ellipses, colours or {})
     bar_end_x, bar_y = _draw_north_and_scale(c, everything)
     _draw_title(c, plan, result, title)
     _draw_legend(c, plan, bar_end_x + 60, bar_y)
@@ -278,7 +280,11 @@ def _draw_start(c: _Canvas, plan: Plan) -> None:
 
 
 def _draw_stations(
-    c: _Canvas, plan: Plan, result: CheckResult, ellipses: dict[str, Ellipse] | None
+    c: _Canvas,
+    plan: Plan,
+    result: CheckResult,
+    ellipses: dict[str, Ellipse] | None,
+    colours: dict[str, str],
 ) -> None:
     """Each station, coloured by its predicted error, with its ellipse and its label."""
     placed: list[tuple[float, float]] = []
@@ -291,7 +297,7 @@ def _draw_stations(
             continue
         px, py = c.xy(x_m, y_m)
         error = result.predicted_error_m.get(item.id, 0.0)
-        colour = "#2e8b3e" if error <= plan.tolerance_m else "#d98c00"
+        colour = colours.get(item.id) or ("#2e8b3e" if error <= plan.tolerance_m else "#d98c00")
         c.add(
             f'<circle cx="{px:.1f}" cy="{py:.1f}" r="7" fill="{colour}" stroke="#222" '
             'stroke-width="1.5"/>'

@@ -106,6 +106,15 @@ def test_a_drawing_in_millimetres_imports_routes_validates_and_runs(tmp_path):
     assert result.exit_code in (0, 5), result.output
     report = json.loads(result.output.splitlines()[0])  # then warnings, if any
     assert report["completed"] and [s["id"] for s in report["stations"]] == ["P1", "P2", "P3"]
+    # The as-built goes back into the drawing: its layers kept, the stations on their own.
+    built = tmp_path / "as-built.dxf"
+    result = runner.invoke(app, ["report", str(tmp_path / "run"), "--dxf", str(built)])
+    assert result.exit_code == 0 and "over" in result.output, result.output
+    doc = ezdxf.readfile(built)
+    assert {"SITE", "S-COLS", "TRACKPILOT-AS-BUILT"} <= {layer.dxf.name for layer in doc.layers}
+    points = doc.modelspace().query('INSERT[layer=="TRACKPILOT-AS-BUILT"]')
+    p1 = next(p for p in points if p.get_attrib_text("ID") == "P1")
+    assert abs(p1.dxf.insert.x - 5000) < 100 and abs(p1.dxf.insert.y - 3000) < 100  # mm
 
 
 def test_a_finding_points_back_into_the_drawing(tmp_path):
