@@ -144,3 +144,31 @@ def test_the_keep_out_zone_a_footprint_stands_in_is_found():
     assert zone is not None and zone.name == "slab void"
     assert keep_out_at(plan, Pose(7.9, 2.0, 0.0)) is not None  # the footprint's rear in it
     assert keep_out_at(plan, Pose(2.0, 2.0, 0.0)) is None
+
+
+def test_the_recording_and_the_svg_draw_the_zones(tmp_path):
+    from mission.replay import summarise
+
+    path = tmp_path / "zones.yaml"
+    path.write_text(
+        PLAN.format(
+            zones="\n".join(
+                [
+                    SCREED,
+                    DUCT.replace(
+                        "3.5, 1.5], [4.5, 1.5], [4.5, 2.5], [3.5, 2.5",
+                        "1, 6], [2, 6], [2, 7], [1, 7",
+                    ),
+                ]
+            )
+        ),
+        "utf-8",
+    )
+    out = tmp_path / "run"
+    result = runner.invoke(app, ["run", str(path), "--out", str(out)])
+    assert result.exit_code in (0, 5), result.output
+    assert "/site/plan/zones" in summarise(out / "recording.rrd").entities
+    svg = tmp_path / "zones.svg"
+    assert runner.invoke(app, ["plan", "show", str(path), "--svg", str(svg)]).exit_code == 0
+    text = svg.read_text("utf-8")
+    assert "wet screed (slow 0.03 m/s)" in text and "duct (no-legs)" in text
