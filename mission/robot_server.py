@@ -79,7 +79,7 @@ class RobotServer:
         faults: RobotFaults | None = None,
         name: str = "sim-robot",
         state_period_s: float = 0.5,
-        max_messages_per_s: float = 5000.0,
+        max_messages_per_s: float = 100_000.0,
     ) -> None:
         self._secret = secret
         self._faults = faults or RobotFaults()

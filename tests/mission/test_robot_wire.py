@@ -2,7 +2,7 @@
 
 Work runs on the vehicle's clock (the client tells the robot the vehicle's time with
 every poll), so these runs are as deterministic as the in-process ones; the only
-wall-clock wait is the silence a robot that stopped answering is given.
+wall-clock wait is the silence (3 s) a robot that stopped answering is given.
 """
 
 import json
@@ -111,10 +111,11 @@ def test_work_is_done_on_the_vehicles_clock_and_the_arm_stows_after(served):
 def test_a_robot_that_stops_answering_fails_the_station_and_the_run_resumes(tmp_path, served):
     silent = served(RobotFaults(silent_at=frozenset({"B"})))
     run = RunDir(tmp_path)
-    ex, _ = executor(run, connect(silent, silence_s=0.5))
+    # 3 s of silence: far beyond any answer of a loaded machine, and what the silent one gets.
+    ex, _ = executor(run, connect(silent, silence_s=3.0))
     report = ex.run_mission()
     assert not report.completed and report.cause is StopCause.ROBOT
-    assert "station B" in report.reason and "stopped answering" in report.reason
+    assert "station B" in report.reason and "stopped answering (nothing for 3 s)" in report.reason
     assert [s.work for s in report.stations if s.id != "C"] == ["done", "failed"]
     # The robot's controller is restarted; the run goes on from the work at B.
     checkpoint = run.read_checkpoint()
