@@ -392,19 +392,21 @@ def _start(d: _Drawing, block: str, scale: float, site: _Site) -> None:
 
 def import_drawing(path: Path, opts: ImportOptions) -> ImportResult:
     """The site file for ``path``; DrawingError saying what to change."""
-    doc, repaired = _read(path)
-    scale, unit = _scale(doc, opts.units, path)
-    d = _Drawing(doc, path)
     if opts.stations is None and opts.points is None:
         raise DrawingError("give the stations: --stations LAYER, or --points CSV, or both")
+    doc, repaired = _read(path)
+    d = _Drawing(doc, path)
+    # What the drawing holds comes first: a damaged file recovered empty is said so,
+    # not taken for a drawing without units.
+    damaged = f" (ezdxf repaired {repaired} flaws in the file: is it damaged?)" if repaired else ""
+    if not d.by_layer:
+        raise DrawingError(f"{path}: the drawing has no entities at all{damaged}")
     mapped = [opts.boundary, *(x for x in (opts.stations, opts.walls) if x), *opts.obstacles]
     counts = {layer: len(d.entities(layer)) for layer in mapped}
     empty = [layer for layer, n in counts.items() if n == 0]
     if empty:
-        damaged = f" (ezdxf repaired {repaired} flaws in the file: is it damaged?)"
-        raise DrawingError(
-            f"{path}: layer {empty[0]!r} has no entities{damaged if repaired else ''}"
-        )
+        raise DrawingError(f"{path}: layer {empty[0]!r} has no entities{damaged}")
+    scale, unit = _scale(doc, opts.units, path)
     site = _Site()
     _boundary(d, opts.boundary, scale, site)
     if opts.walls:

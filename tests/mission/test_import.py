@@ -176,6 +176,11 @@ def test_a_damaged_or_empty_drawing_is_refused(tmp_path):
     result, out = imported(tmp_path, empty)
     assert result.exit_code == 1 and not out.exists()
     assert "has no entities" in result.output or "no layer" in result.output
+    # A file cut short that ezdxf recovers as an empty drawing: said so, not "no units".
+    cut = tmp_path / "cut.dxf"
+    cut.write_bytes(b"0\nSECTION\n")
+    result, out = imported(tmp_path, cut)
+    assert result.exit_code == 1 and "no entities at all" in result.output and not out.exists()
     text = tmp_path / "text.dxf"
     text.write_text("hello\n", "utf-8")
     result, out = imported(tmp_path, text)
