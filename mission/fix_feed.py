@@ -25,10 +25,10 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from mission.total_station import LockState, Poll, SetupReport, StationFix, TotalStation
+from mission.work import tracks_still
 from vehicle.commands import Command, Fix
 from vehicle.fusion import PositionFix
 from vehicle.protocol import VehicleStatus
-from vehicle.status import State
 
 __all__ = ["FeedLink", "FixFeed", "InstrumentRig"]
 
@@ -178,9 +178,8 @@ class FixFeed:
         """At rest, fix after fix far from the estimate: the filter's gate refuses them
         all (an estimate that went wrong, or an instrument that sees another prism), and
         the estimate is not what the station's verdict may rest on."""
-        still = status.state is State.IDLE and status.left_speed_mps == 0.0
         cov = status.covariance
-        if not still or cov is None:
+        if not tracks_still(status) or cov is None:
             self._far = 0
             return
         apart = math.hypot(fix.x_m - status.x_m, fix.y_m - status.y_m)

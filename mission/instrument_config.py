@@ -18,7 +18,7 @@ from mission.plan.findings import Finding
 from mission.plan.loader import parse_located
 from mission.plan.source import Node, read_text
 from mission.total_station import ControlPoint, SiteFrame, StationSetup
-from mission.vehicle_config import ConfigReader, Keys
+from mission.vehicle_config import ConfigReader, Keys, format_version
 from vehicle.sim.geocom import InstrumentParams
 
 __all__ = ["InstrumentConfig", "load_instrument_config", "parse_instrument_config"]
@@ -34,17 +34,6 @@ class InstrumentConfig:
     setup: StationSetup | None
     simulated: InstrumentParams | None = None
     findings: list[Finding] = field(default_factory=list)
-
-
-def _version(r: ConfigReader, node: Node, what: str) -> int:
-    version = r.integer(node, what)
-    if version != FORMAT_VERSION:
-        raise r.error(
-            node.mark,
-            f"total-station {version} is not a format this trackpilot reads; it reads "
-            f"total-station {FORMAT_VERSION}",
-        )
-    return version
 
 
 def _degrees(r: ConfigReader, node: Node, what: str) -> float:
@@ -140,7 +129,7 @@ def _simulated(
 
 def _read(r: ConfigReader, root: Node) -> tuple[StationSetup, InstrumentParams | None]:
     k = Keys(r, root, "the set-up file", ("total-station", "setup"), ("simulated",), prefix="")
-    k("total-station", partial(_version, r), FORMAT_VERSION)
+    k("total-station", format_version(r, "total-station", FORMAT_VERSION), FORMAT_VERSION)
     setup = k("setup", partial(_setup, r), None)
     control = setup.control_points if setup is not None else ()
     simulated = k("simulated", partial(_simulated, r, control=control), None)

@@ -230,11 +230,6 @@ class VehicleLink(Protocol):
     # Called while the link follows a command or waits (the total station's feed).
     pump: Callable[[], None] | None
 
-    @property
-    def rate(self) -> float:
-        """Vehicle seconds per second of this host (a served simulator's speed-up)."""
-        ...
-
     def lost(self) -> bool:
         """Whether the vehicle has stopped answering."""
         ...
@@ -270,7 +265,6 @@ class InProcessLink:
     identity: VehicleIdentity = VehicleIdentity("simulated", "in-process")
     # Called every control period (the total station's feed, mission/fix_feed.py).
     pump: Callable[[], None] | None = None
-    rate: float = 1.0  # vehicle seconds per host second: the same clock here
 
     def __post_init__(self) -> None:
         self._wall0: float | None = None

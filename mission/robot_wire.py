@@ -21,10 +21,10 @@ from typing import TYPE_CHECKING, Any
 from mission.plan.model import Landmark
 from mission.robot import SightingFailed, WorkOrder, WorkState
 from mission.robot_server import ROBOT_PROTOCOL_VERSION
-from vehicle.clients import mac_of
+from mission.work import tracks_still
+from vehicle.clients import mac_of, socket_lines
 from vehicle.fusion import Measurement
 from vehicle.protocol import MAX_LINE_BYTES, encode_line
-from vehicle.status import State
 
 if TYPE_CHECKING:
     from mission.links import LinkStatus
@@ -109,23 +109,11 @@ class TcpRobot:
     # --- plumbing ---------------------------------------------------------------------
 
     def _read_loop(self) -> None:
-        buffer = b""
-        while not self._closed.is_set():
-            try:
-                chunk = self._sock.recv(65536)
-            except TimeoutError:
-                continue
-            except OSError:
-                break
-            if not chunk:
-                break
-            buffer += chunk
-            while b"\n" in buffer:
-                line, buffer = buffer.split(b"\n", 1)
-                with contextlib.suppress(ValueError):
-                    message = json.loads(line)
-                    if isinstance(message, dict) and message.get("id") is not None:
-                        self._replies.put(message)
+        for line in socket_lines(self._sock, self._closed):
+            with contextlib.suppress(ValueError):
+                message = json.loads(line)
+                if isinstance(message, dict) and message.get("id") is not None:
+                    self._replies.put(message)
         self._closed.set()
 
     def _request(self, message: dict[str, Any]) -> dict[str, Any] | None:
@@ -150,9 +138,7 @@ class TcpRobot:
                 return reply
 
     def _vehicle(self, status: LinkStatus) -> dict[str, Any] | None:
-        moving = status.state is not State.IDLE or bool(
-            status.left_speed_mps or status.right_speed_mps
-        )
+        moving = not tracks_still(status)
         reply = self._request(
             {
                 "type": "vehicle",

@@ -36,14 +36,14 @@ class VehicleWorld:
         self._times: deque[float] = deque()
         self._xy: deque[tuple[float, float]] = deque()
         self._mark: tuple[float, float] | None = None  # the last row's time, and when
-        self._arrived = threading.Lock()
+        self._lock = threading.Lock()
         link.observe(self._observe)
 
     def _observe(self, sample: StepSample) -> None:
         if sample.true_x_m != sample.true_x_m:  # NaN: no truth in this row
             return
         wall = time.monotonic()
-        with self._arrived:
+        with self._lock:
             if self._times and sample.time_s <= self._times[-1]:
                 return
             self._mark = (sample.time_s, wall)
@@ -57,7 +57,7 @@ class VehicleWorld:
         """The vehicle's time now: its freshest telemetry row's, and the clock's rate
         since it came (started again from every row: a served simulator that skips
         ticks falls behind the wall's clock)."""
-        with self._arrived:
+        with self._lock:
             mark = self._mark
         return 0.0 if mark is None else mark[0] + self._rate * (time.monotonic() - mark[1])
 
@@ -65,7 +65,7 @@ class VehicleWorld:
         """The true position at vehicle time ``t_s`` (interpolated between steps), or
         the latest the telemetry has brought when it has not reached ``t_s`` yet: (its
         time, x, y). None before the first row or once the link is lost."""
-        with self._arrived:
+        with self._lock:
             if not self._times or self._link.lost():
                 return None
             times = self._times

@@ -23,7 +23,7 @@ from mission.links import (
     VehicleIdentity,
     follow,
 )
-from vehicle.clients import mac_of
+from vehicle.clients import mac_of, socket_lines
 from vehicle.commands import Command, EStop, Stop
 from vehicle.pose import Pose, PoseCovariance
 from vehicle.protocol import (
@@ -190,42 +190,30 @@ class TcpLink:
                 self._closed.set()
 
     def _read_loop(self) -> None:
-        buffer = b""
-        while not self._closed.is_set():
+        for line in socket_lines(self._sock, self._closed):
             try:
-                chunk = self._sock.recv(65536)
-            except TimeoutError:
+                message = json.loads(line)
+            except json.JSONDecodeError:
                 continue
-            except OSError:
-                break
-            if not chunk:
-                break
-            buffer += chunk
-            while b"\n" in buffer:
-                line, buffer = buffer.split(b"\n", 1)
-                try:
-                    message = json.loads(line)
-                except json.JSONDecodeError:
-                    continue
-                self._last_heard = time.monotonic()
-                kind = message.get("type")
-                if kind == "status":
-                    # A status without a pose (the vehicle not yet stepped) is skipped.
-                    with contextlib.suppress(ProtocolError):
-                        self._status = decode_status(message)
-                        self.controlled_by = message.get("controlled_by")
-                        if not self._telemetry:
-                            self._mark(self._status.time_s)
-                elif kind == "telemetry":
-                    for row in message.get("rows") or ():
-                        with contextlib.suppress(TypeError, ValueError):
-                            sample = sample_of_row(row)
-                            self._mark(sample.time_s)
-                            self._notify(sample)
-                elif kind == "event":
-                    self._event_queue.put(message)
-                elif kind in ("accepted", "refused", "error"):
-                    self._replies.put(message)
+            self._last_heard = time.monotonic()
+            kind = message.get("type")
+            if kind == "status":
+                # A status without a pose (the vehicle not yet stepped) is skipped.
+                with contextlib.suppress(ProtocolError):
+                    self._status = decode_status(message)
+                    self.controlled_by = message.get("controlled_by")
+                    if not self._telemetry:
+                        self._mark(self._status.time_s)
+            elif kind == "telemetry":
+                for row in message.get("rows") or ():
+                    with contextlib.suppress(TypeError, ValueError):
+                        sample = sample_of_row(row)
+                        self._mark(sample.time_s)
+                        self._notify(sample)
+            elif kind == "event":
+                self._event_queue.put(message)
+            elif kind in ("accepted", "refused", "error"):
+                self._replies.put(message)
         self._closed.set()
 
     def _mark(self, time_s: float) -> None:

@@ -291,15 +291,19 @@ def _timing(r: _Config, node: Node, what: str) -> TimingConfig:
     return timing
 
 
-def _version(r: _Config, node: Node, what: str) -> int:
-    version = r.integer(node, what)
-    if version != FORMAT_VERSION:
-        raise r.error(
-            node.mark,
-            f"vehicle-config {version} is not a format this trackpilot reads; it reads "
-            f"vehicle-config {FORMAT_VERSION}",
-        )
-    return version
+def format_version(r: _Config, key: str, reads: int) -> Read[int]:
+    """The reader of a file's format version ``key``: this trackpilot ``reads`` one."""
+
+    def read(node: Node, what: str) -> int:
+        version = r.integer(node, what)
+        if version != reads:
+            raise r.error(
+                node.mark,
+                f"{key} {version} is not a format this trackpilot reads; it reads {key} {reads}",
+            )
+        return version
+
+    return read
 
 
 def _read(r: _Config, root: Node) -> CanopenConfig:
@@ -311,7 +315,7 @@ def _read(r: _Config, root: Node) -> CanopenConfig:
         ("timing",),
         prefix="",
     )
-    k("vehicle-config", partial(_version, r), FORMAT_VERSION)
+    k("vehicle-config", format_version(r, "vehicle-config", FORMAT_VERSION), FORMAT_VERSION)
     bus = k("bus", partial(_bus, r), BusConfig())
     host_id, host_heartbeat_s = k("host", partial(_host, r), (127, 0.1))
     counts, left, right = k(

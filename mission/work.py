@@ -22,20 +22,24 @@ if TYPE_CHECKING:
     from mission.executor import StationResult
     from mission.plan.model import StationItem as Station
 
-__all__ = ["STOW_WAIT_S", "StationWork", "robot_holds"]
+__all__ = ["STOW_WAIT_S", "StationWork", "at_rest", "robot_holds", "tracks_still"]
 
 STOW_WAIT_S = 60.0  # vehicle seconds to wait for the arm to be reported stowed
 Log = Callable[..., None]
 
 
-def at_rest(status: LinkStatus) -> bool:
-    """Legs confirmed down and the tracks at zero speed: the robot may work."""
+def tracks_still(status: LinkStatus) -> bool:
+    """The vehicle idle and both tracks at zero speed."""
     return (
-        status.legs is LegPosition.DOWN
-        and status.state is State.IDLE
+        status.state is State.IDLE
         and status.left_speed_mps == 0.0
         and status.right_speed_mps == 0.0
     )
+
+
+def at_rest(status: LinkStatus) -> bool:
+    """Legs confirmed down and the tracks still: the robot may work."""
+    return status.legs is LegPosition.DOWN and tracks_still(status)
 
 
 def robot_holds(

@@ -16,7 +16,7 @@ import queue
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -40,6 +40,27 @@ def mac_matches(secret: bytes, nonce: str, mac: object) -> bool:
     return (
         isinstance(mac, str) and mac.isascii() and hmac.compare_digest(mac, mac_of(secret, nonce))
     )
+
+
+def socket_lines(
+    sock: socket.socket, stop: threading.Event, end: bytes = b"\n", chunk: int = 65536
+) -> Iterator[bytes]:
+    """The lines a connection sends (without ``end``), until ``stop``, its close or an
+    error; the socket's timeout is only how often ``stop`` is looked at."""
+    buffer = b""
+    while not stop.is_set():
+        try:
+            data = sock.recv(chunk)
+        except TimeoutError:
+            continue
+        except OSError:
+            return
+        if not data:
+            return
+        buffer += data
+        while end in buffer:
+            line, buffer = buffer.split(end, 1)
+            yield line
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from vehicle.clients import socket_lines
+
 __all__ = [
     "GeoComCode",
     "InstrumentParams",
@@ -325,30 +327,18 @@ class InstrumentServer:
 
     def _talk(self, conn: socket.socket, instrument: SimulatedInstrument) -> None:
         conn.settimeout(0.2)
-        buffer = b""
-        while not self._closed.is_set():
+        for line in socket_lines(conn, self._closed, b"\r\n", 4096):
+            text = line.decode("ascii", "replace").strip()
+            if not text:
+                continue  # the wake-up newline a client sends first
+            with self._lock:
+                reply = instrument.handle(text)
+            self.served += 1
+            wire = len(text) + len(reply) + 4
+            wait = self._delay_s + (wire * 10 / self._baud if self._baud else 0.0)
+            if wait > 0:
+                time.sleep(wait)
             try:
-                chunk = conn.recv(4096)
-            except TimeoutError:
-                continue
+                conn.sendall(reply.encode("ascii") + b"\r\n")
             except OSError:
                 return
-            if not chunk:
-                return
-            buffer += chunk
-            while b"\r\n" in buffer:
-                line, buffer = buffer.split(b"\r\n", 1)
-                text = line.decode("ascii", "replace").strip()
-                if not text:
-                    continue  # the wake-up newline a client sends first
-                with self._lock:
-                    reply = instrument.handle(text)
-                self.served += 1
-                wire = len(text) + len(reply) + 4
-                wait = self._delay_s + (wire * 10 / self._baud if self._baud else 0.0)
-                if wait > 0:
-                    time.sleep(wait)
-                try:
-                    conn.sendall(reply.encode("ascii") + b"\r\n")
-                except OSError:
-                    return
