@@ -32,9 +32,9 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
-from mission.calibrate import fit_calibration
-from mission.odometry_log import LapLogs, SurveyParams, load_runs
-from mission.vehicles import controller_params
+from mission.analysis.calibrate import fit_calibration
+from mission.execution.vehicles import controller_params
+from mission.files.odometry_log import LapLogs, SurveyParams, load_runs
 from vehicle.calibration import VehicleCalibration, apply_calibration
 from vehicle.params import ControllerParams
 from vehicle.sim.experiments import paper_table, seeded_unit, umbmark

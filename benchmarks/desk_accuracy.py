@@ -22,9 +22,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from mission.analysis.predict import predict_plan
 from mission.plan import check_plan, load_plan
 from mission.plan.accuracy import desk_accuracy
-from mission.predict import predict_plan
 
 ROOT = Path(__file__).parents[1]
 DRAFTS = [

@@ -4,9 +4,9 @@ For each plan: ``trackpilot predict`` over seeds 1..N (the units of those runs),
 ``trackpilot run --seed k`` for k = 1..N in subprocesses (the full mission: executor,
 runtime, scalar controller core and physical vehicle), with the same controller:
 
-- ``--controller paper``: the vectorised batch (``mission.predict.predict_plan``)
+- ``--controller paper``: the vectorised batch (``mission.analysis.predict.predict_plan``)
   against runs of the paper's controller, the example plans (no checks);
-- ``--controller improved``: the missions themselves (``mission.predict_missions``,
+- ``--controller improved``: the missions themselves (``mission.analysis.predict_missions``,
   one whole mission per unit) against runs of the improved controller, the example
   plans or with ``--checked`` the bundled checked plans.
 
@@ -36,9 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
+from mission.analysis.predict import Prediction, predict_plan
+from mission.analysis.predict_missions import predict_missions
 from mission.plan import check_plan, load_plan
-from mission.predict import Prediction, predict_plan
-from mission.predict_missions import predict_missions
 
 ROOT = Path(__file__).parents[1]
 # A station is compared where at least this many runs reached it (a p95 of fewer

@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from mission.analysis.predict import mission_ops, predict_plan
 from mission.plan import check_plan, load_plan
 from mission.plan.model import StationItem
-from mission.predict import mission_ops, predict_plan
 from vehicle.commands import LegsDown, LegsUp, Line, SetPose, Turn
 from vehicle.controller import Controller
 from vehicle.pose import Pose

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mission.runfiles import RunDir
+from mission.files.rundir import RunDir
 from vehicle import Controller
 from vehicle.runtime import MonotonicClock, Runtime
 from vehicle.server import ServerConfig, VehicleServer
@@ -33,8 +33,8 @@ from vehicle.sim.profile import paper_profile
 CLIENT = """
 import sys, threading, time
 from pathlib import Path
-from mission.runfiles import RunDir
-from mission.tcp_link import TcpLink
+from mission.files.rundir import RunDir
+from mission.links.tcp import TcpLink
 from vehicle import Line
 port, out, seconds = int(sys.argv[1]), Path(sys.argv[2]), float(sys.argv[3])
 link = TcpLink.connect("127.0.0.1", port)

@@ -21,7 +21,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from mission.tcp_link import TcpLink
+from mission.links.tcp import TcpLink
 from vehicle import Controller, Line
 from vehicle.pose import Pose
 from vehicle.runtime import MonotonicClock, Runtime

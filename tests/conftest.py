@@ -5,8 +5,8 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, settings
 
+from mission.analysis.predict import Prediction, predict_plan
 from mission.plan import CheckResult, Plan, check_plan, load_plan
-from mission.predict import Prediction, predict_plan
 
 settings.register_profile(
     "trackpilot",

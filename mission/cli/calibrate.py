@@ -9,11 +9,11 @@ from typing import Annotated
 
 import typer
 
-from mission.calibrate import NAMES, FitError, fit_calibration
+from mission.analysis.calibrate import NAMES, FitError, fit_calibration
 from mission.cli.common import err as _err
 from mission.cli.common import fail
 from mission.cli.common import out as _out
-from mission.odometry_log import LogError, load_runs
+from mission.files.odometry_log import LogError, load_runs
 from vehicle.calibration import CalibrationError, VehicleCalibration
 from vehicle.params import ControllerParams
 

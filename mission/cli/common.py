@@ -9,12 +9,12 @@ from typing import TYPE_CHECKING, Any
 import typer
 from rich.console import Console
 
+from mission.execution.vehicles import load_calibrated_unit, load_calibration
 from mission.plan import CheckResult, LoadResult, Plan, PlanFileError, check_plan, load_plan
-from mission.vehicles import load_calibrated_unit, load_calibration
 from vehicle.calibration import CalibrationError, VehicleCalibration
 
 if TYPE_CHECKING:
-    from mission.predict import CalibratedUnit
+    from mission.analysis.predict import CalibratedUnit
 
 __all__ = [
     "ExitCode",

@@ -9,7 +9,7 @@ import typer
 
 from mission.cli.common import ExitCode, fail, say
 from mission.cli.planner import Output, write_atomically
-from mission.drawing_import import DrawingError, ImportOptions, import_drawing
+from mission.imports.drawing import DrawingError, ImportOptions, import_drawing
 from mission.plan import parse_plan
 
 __all__ = ["import_command"]

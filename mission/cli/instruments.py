@@ -15,20 +15,20 @@ import numpy as np
 import typer
 
 from mission.cli.common import ExitCode, fail, read_secret, say
-from mission.fix_feed import InstrumentRig
-from mission.instrument_config import InstrumentConfig, load_instrument_config
-from mission.links import VehicleLink
-from mission.plan import PlanFileError
-from mission.robot_server import RobotFaults, RobotServer
-from mission.robot_wire import RobotRefused, TcpRobot
-from mission.sim_instrument import VehicleWorld
-from mission.tcp_link import TcpLink, parse_address
-from mission.total_station import (
+from mission.instruments.feed import InstrumentRig
+from mission.instruments.setup import InstrumentConfig, load_instrument_config
+from mission.instruments.simulated import VehicleWorld
+from mission.instruments.total_station import (
     GeoComTotalStation,
     TotalStationError,
     connect_geocom,
     parse_instrument_address,
 )
+from mission.links.tcp import TcpLink, parse_address
+from mission.links.vehicle_link import VehicleLink
+from mission.plan import PlanFileError
+from mission.robot.client import RobotRefused, TcpRobot
+from mission.robot.server import RobotFaults, RobotServer
 from vehicle.server import is_loopback
 from vehicle.sim.geocom import InstrumentServer, SimulatedInstrument
 

@@ -14,6 +14,7 @@ from rich.table import Table
 from mission.cli.common import err as _err
 from mission.cli.common import fail, load_and_check, predict_option
 from mission.cli.common import out as _out
+from mission.execution.vehicles import CONTROLLERS
 from mission.plan import (
     CheckResult,
     Finding,
@@ -22,7 +23,6 @@ from mission.plan import (
 )
 from mission.plan.compile import LegsUpStep, WorkStep
 from mission.plan.svg import render_svg
-from mission.vehicles import CONTROLLERS
 from vehicle.pose import wrap_angle
 
 app = typer.Typer(help="Show and improve site plans.", no_args_is_help=True)
@@ -142,7 +142,7 @@ def show(
         try:
             ellipses = None
             if predict and checked.valid:
-                from mission.predict import predict_plan
+                from mission.analysis.predict import predict_plan
 
                 stations = predict_plan(p, checked, runs=predict).stations
                 ellipses = {s.id: s.ellipse() for s in stations}
@@ -162,9 +162,9 @@ CONTACT_WARNING_SHARE = 0.01  # a leg where 1 % of the simulated units touch is 
 def _use_prediction(p: Plan, checked: CheckResult, runs: int, controller: str) -> None:
     """The stations' accuracy warnings from the Monte Carlo prediction (the check was
     made without the desk estimate's)."""
-    from mission.executor import missing_capability
-    from mission.predict_missions import predict_for
-    from mission.vehicles import controller_params
+    from mission.analysis.predict_missions import predict_for
+    from mission.execution.executor import missing_capability
+    from mission.execution.vehicles import controller_params
     from vehicle.protocol import Capabilities
 
     steps = compile_plan(p, checked.items)

@@ -15,8 +15,8 @@ import typer
 from mission.cli.common import err as _err
 from mission.cli.common import fail
 from mission.cli.common import out as _out
+from mission.common.yaml_source import read_text
 from mission.plan import Plan, PlanFileError, parse_plan
-from mission.plan.source import read_text
 from mission.planner.field import PlannerParams
 
 if TYPE_CHECKING:

@@ -15,14 +15,14 @@ import typer
 from rich import box
 from rich.table import Table
 
+from mission.analysis.predict import CalibratedUnit, Prediction
 from mission.cli.common import ExitCode, fail, say, valid_plan
 from mission.cli.common import out as _out
 from mission.cli.common import read_calibrated_unit as load_calibrated_unit
-from mission.executor import missing_capability
+from mission.execution.executor import missing_capability
+from mission.execution.vehicles import CONTROLLERS, controller_params
 from mission.plan import CheckResult, Plan
 from mission.plan.compile import compile_plan
-from mission.predict import CalibratedUnit, Prediction
-from mission.vehicles import CONTROLLERS, controller_params
 from vehicle.protocol import Capabilities
 
 MAX_LEGS_SHOWN = 5
@@ -120,7 +120,7 @@ def _predicted(
 ) -> Prediction:
     """The prediction, with its progress on a terminal; Ctrl-C and a dead worker
     process as one-line errors."""
-    from mission.predict_missions import predict_for
+    from mission.analysis.predict_missions import predict_for
 
     began = time.monotonic()
     shown = [0.0]

@@ -13,7 +13,7 @@ from typing import Annotated
 import typer
 
 from mission.cli.common import fail, out, say
-from mission.replay import (
+from mission.files.replay import (
     RecordingSummary,
     ReplayError,
     TornRecording,

@@ -7,9 +7,9 @@ from typing import Annotated
 
 import typer
 
-from mission.as_built import ReportError, drawing_of, read_as_built
 from mission.cli.common import ExitCode, fail, out, say
 from mission.cli.planner import write_atomically
+from mission.reports.as_built import ReportError, drawing_of, read_as_built
 
 __all__ = ["report"]
 

@@ -26,22 +26,21 @@ from mission.cli.common import (
     valid_plan,
 )
 from mission.cli.instruments import open_instrument, open_robot
-from mission.executor import (
+from mission.execution.executor import (
     MissionReport,
     StationResult,
     StopCause,
     missing_capability,
     restore_results,
 )
-from mission.fix_feed import InstrumentRig
-from mission.links import Capabilities, LinkStatus, VehicleLink
-from mission.missions import MissionRun, carry_out
-from mission.plan import compile_plan
-from mission.plan.check import keep_out_at
-from mission.plan.compile import Step
-from mission.plan.model import Plan
-from mission.robot_wire import TcpRobot
-from mission.runfiles import (
+from mission.execution.session import MissionRun, carry_out
+from mission.execution.vehicles import (
+    CONTROLLERS,
+    VehicleOpenError,
+    controller_params,
+    open_vehicle,
+)
+from mission.files.rundir import (
     Checkpoint,
     DiskFullError,
     RunDir,
@@ -52,8 +51,14 @@ from mission.runfiles import (
     resume_run,
     start_run,
 )
-from mission.total_station import parse_instrument_address
-from mission.vehicles import CONTROLLERS, VehicleOpenError, controller_params, open_vehicle
+from mission.instruments.feed import InstrumentRig
+from mission.instruments.total_station import parse_instrument_address
+from mission.links.vehicle_link import Capabilities, LinkStatus, VehicleLink
+from mission.plan import compile_plan
+from mission.plan.check import keep_out_at
+from mission.plan.compile import Step
+from mission.plan.model import Plan
+from mission.robot.client import TcpRobot
 from vehicle.pose import wrap_angle
 
 if TYPE_CHECKING:

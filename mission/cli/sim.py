@@ -15,7 +15,7 @@ from rich.table import Table
 
 from mission.cli.common import err as _err
 from mission.cli.common import fail
-from mission.odometry_log import LapLogs, SurveyParams
+from mission.files.odometry_log import LapLogs, SurveyParams
 from vehicle import Controller, LegsDown, LegsUp, Line, Pose, Turn
 from vehicle.commands import Command
 from vehicle.sim import IdealVehicle, ideal_params, run_commands
@@ -134,7 +134,7 @@ def paper(
 ) -> None:
     """Reproduce the paper's experiments (line, curve, Fig. 3) with and without slack take-up."""
     from mission.cli.common import read_calibration as load_calibration
-    from mission.vehicles import controller_params
+    from mission.execution.vehicles import controller_params
 
     _check_positive(runs, "--runs")
     cal = load_calibration(calibration)
@@ -265,7 +265,7 @@ def umbmark_command(
 ) -> None:
     """Borenstein & Feng's UMBmark: five 4 m squares each way; systematic errors and corrections."""
     from mission.cli.common import read_calibration as load_calibration
-    from mission.vehicles import CONTROLLERS, controller_params
+    from mission.execution.vehicles import CONTROLLERS, controller_params
 
     if not (math.isfinite(side) and side > 0):
         raise fail(f"--side must be a positive number of metres, got {side}")

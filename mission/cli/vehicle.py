@@ -15,11 +15,11 @@ import typer
 from mission.cli.common import err as _err
 from mission.cli.common import fail, read_secret, say
 from mission.cli.common import out as _out
-from mission.hardware import IoKind, ServedIO, open_served_io, probe_lines, probe_vehicle
-from mission.links import LinkStatus
-from mission.plan.findings import PlanFileError
-from mission.tcp_link import ControlRefused, TcpLink, parse_address
-from mission.vehicle_config import load_vehicle_config
+from mission.common.findings import PlanFileError
+from mission.hosting.hardware import IoKind, ServedIO, open_served_io, probe_lines, probe_vehicle
+from mission.hosting.vehicle_config import load_vehicle_config
+from mission.links.tcp import ControlRefused, TcpLink, parse_address
+from mission.links.vehicle_link import LinkStatus
 from vehicle import Controller
 from vehicle.commands import Command, LegsDown, LegsUp, Line, SetPose, Turn
 from vehicle.drivers.canopen import CanopenConfig, ConfigureRefused
@@ -143,7 +143,7 @@ def serve(
 ) -> None:
     """Run the controller core in real time and serve it over TCP (docs/protocol.md)."""
     from mission.cli.common import read_calibration as load_calibration
-    from mission.vehicles import CONTROLLERS, controller_params
+    from mission.execution.vehicles import CONTROLLERS, controller_params
 
     kind = _io_kind(io, sim)
     if controller_name not in CONTROLLERS:

@@ -17,7 +17,8 @@ from functools import partial
 from pathlib import Path
 from typing import TypeVar
 
-from mission.plan.findings import Finding, Mark
+from mission.common.findings import Finding, Mark
+from mission.common.yaml_source import Node, NodeMap, NodeScalar, NodeSeq, parse_yaml, read_text
 from mission.plan.model import (
     CheckItem,
     Landmark,
@@ -34,7 +35,6 @@ from mission.plan.model import (
     Wall,
     Zone,
 )
-from mission.plan.source import Node, NodeMap, NodeScalar, NodeSeq, parse_yaml, read_text
 from vehicle.pose import Pose
 
 __all__ = ["LoadResult", "Reader", "Tries", "load_plan", "parse_located", "parse_plan"]

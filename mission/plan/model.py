@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from mission.plan.findings import Mark
+from mission.common.findings import Mark
 from vehicle.pose import Pose
 
 __all__ = [

@@ -1,0 +1,2 @@
+"""Route repair and routing by artificial potential fields (``planner``), and the
+insertion of landmark checks for accuracy (``accuracy``)."""

@@ -1,6 +1,6 @@
 """``plan optimise --accuracy``: landmark checks where the prediction misses the tolerance.
 
-The plan's moves are kept. Its stations are predicted (``mission.predict``, Monte
+The plan's moves are kept. Its stations are predicted (``mission.analysis.predict``, Monte
 Carlo over simulated units); before each station whose predicted p95 error is
 above the goal, and that no check precedes yet, a ``check`` item is inserted that
 names the fewest landmarks in sight that fix the position and the heading
@@ -16,6 +16,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 
+from mission.analysis.predict import Prediction, predict_plan
 from mission.plan import CheckResult, Plan, check_plan, parse_plan
 from mission.plan.landmarks import (
     SightingParams,
@@ -26,7 +27,6 @@ from mission.plan.landmarks import (
 )
 from mission.plan.model import CheckItem, Landmark, StationItem
 from mission.planner.planner import PlanningError
-from mission.predict import Prediction, predict_plan
 from vehicle.pose import Pose
 
 __all__ = ["AccuracyOutcome", "insert_checks"]

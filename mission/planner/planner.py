@@ -17,8 +17,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import shapely
 
+from mission.common.findings import Finding
 from mission.plan.check import CheckResult, check_plan, site_geometry, zone_polygons
-from mission.plan.findings import Finding
 from mission.plan.geometry import trace_route
 from mission.plan.loader import parse_plan
 from mission.plan.model import CheckItem, LineItem, Plan, StationItem, TurnItem, describe_item

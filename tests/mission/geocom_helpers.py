@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from geocompy.communication import Connection
 
-from mission.total_station import GeoComTotalStation, StationSetup
+from mission.instruments.total_station import GeoComTotalStation, StationSetup
 from vehicle.sim.geocom import InstrumentParams, PrismAt, SimulatedInstrument
 
 

@@ -1,6 +1,6 @@
 """The batch's array forms of the controller core's laws, held equal to the scalar
 ones on random inputs (the paper's controller; the improved one is predicted by
-running it, mission/predict_missions.py)."""
+running it, mission/analysis/predict_missions.py)."""
 
 import math
 

@@ -14,12 +14,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mission.executor import Executor
-from mission.links import InProcessLink
+from mission.execution.executor import Executor
+from mission.execution.vehicles import controller_params
+from mission.files.rundir import RunDir, plan_hash
+from mission.links.vehicle_link import InProcessLink
 from mission.plan import check_plan, compile_plan, load_plan
-from mission.robot import SimulatedRobot
-from mission.runfiles import RunDir, plan_hash
-from mission.vehicles import controller_params
+from mission.robot.link import SimulatedRobot
 from vehicle import Controller
 from vehicle.commands import Line, Reset, SetPose, Turn
 from vehicle.drivers.canopen import CanopenVehicleIO, ConfigureRefused, Device, DriverState

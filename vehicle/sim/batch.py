@@ -126,7 +126,8 @@ def _profile_speed(
     """``vehicle.profile.profile_speed`` on arrays."""
     accel = cruise / ramp_s
     slow = np.sqrt(creep * creep + 2.0 * accel * np.maximum(0.0, remaining - creep_distance))
-    return np.maximum(0.0, np.minimum(np.minimum(accel * elapsed, cruise), slow))
+    speed: np.ndarray = np.maximum(0.0, np.minimum(np.minimum(accel * elapsed, cruise), slow))
+    return speed
 
 
 @dataclass(frozen=True)

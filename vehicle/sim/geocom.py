@@ -1,6 +1,6 @@
 """A simulated robotic total station that speaks GeoCOM (ASCII RPC, Leica's protocol).
 
-It answers the requests trackpilot's driver sends (mission/total_station.py, through
+It answers the requests trackpilot's driver sends (mission/instruments/total_station.py, through
 geocompy) the way an instrument does: ``%R1Q,<rpc>,<trid>:<params>`` in,
 ``%R1P,0,<trid>:<rc>,<values>`` out. Behind it stands a prism on the simulated
 vehicle (its true position at any time, given by the caller) and fixed control
