@@ -16,6 +16,7 @@ import math
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
+from vehicle.errors import ExitCode, TrackpilotError
 from vehicle.params import ControllerParams
 
 __all__ = ["CalibrationError", "VehicleCalibration", "apply_calibration", "calibration_sigma"]
@@ -41,8 +42,10 @@ _LIMITS = {
 MAX_EXPANSION_PER_MPS = 20.0
 
 
-class CalibrationError(Exception):
+class CalibrationError(TrackpilotError):
     """A calibration file that cannot be used; the message says why."""
+
+    exit_code = ExitCode.USAGE
 
 
 @dataclass(frozen=True, kw_only=True)

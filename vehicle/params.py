@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass, field
 
 __all__ = [
+    "CONTROLLERS",
     "ControllerParams",
     "CurveMoveParams",
     "EncoderParams",
@@ -301,6 +302,10 @@ class ImprovedParams:
     def holds_line(self) -> bool:
         """Whether a line's planned line (``Line.reference``) is held, not only its heading."""
         return self.cross_track_per_m > 0
+
+
+# The controller cores a vehicle can run: the paper's, and the improved one.
+CONTROLLERS = ("paper", "improved")
 
 
 def improved_params() -> ImprovedParams:

@@ -19,6 +19,7 @@ from vehicle.commands import (
     Stop,
     Turn,
 )
+from vehicle.errors import ExitCode, TrackpilotError
 from vehicle.fusion import FaceSighting, MarkSighting, Measurement, PositionFix
 from vehicle.legs import LegPosition
 from vehicle.params import ControllerParams
@@ -43,8 +44,10 @@ PROTOCOL_VERSION = 2
 MAX_LINE_BYTES = 4096
 
 
-class ProtocolError(Exception):
+class ProtocolError(TrackpilotError):
     """A message that does not follow the protocol; the text says what is wrong."""
+
+    exit_code = ExitCode.FAILED
 
 
 def encode_line(message: dict[str, Any]) -> bytes:

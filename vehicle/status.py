@@ -12,6 +12,7 @@ from enum import Enum, IntEnum
 from typing import NamedTuple
 
 from vehicle.commands import Command
+from vehicle.errors import ExitCode, TrackpilotError
 from vehicle.io import Outputs
 from vehicle.legs import LegPosition
 from vehicle.pose import Pose, PoseCovariance
@@ -140,5 +141,7 @@ class StepResult:
     events: tuple[Event, ...]
 
 
-class CommandRefused(Exception):
+class CommandRefused(TrackpilotError):
     """A command that the controller cannot take in its state; the message says why."""
+
+    exit_code = ExitCode.FAILED

@@ -24,6 +24,7 @@ import numpy as np
 
 from mission.files.odometry_log import OdometryRun
 from vehicle.calibration import VehicleCalibration
+from vehicle.errors import ExitCode, TrackpilotError
 from vehicle.pose import wrap_angle, wrap_angles
 
 __all__ = ["CalibrationFit", "FitError", "expansion_from_turns", "fit_calibration", "replay"]
@@ -48,8 +49,10 @@ HEADING_SIGMA_RAD = math.radians(0.3)
 MAX_TIME_GAP_S = 0.2  # a measurement this far from any logged step is not matched
 
 
-class FitError(Exception):
+class FitError(TrackpilotError):
     """The runs cannot calibrate anything; the message says why."""
+
+    exit_code = ExitCode.FAILED
 
 
 def _vector(cal: VehicleCalibration) -> np.ndarray:

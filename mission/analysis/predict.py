@@ -20,17 +20,19 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 import shapely
 
 from mission.common.findings import Mark
+from mission.execution.vehicles import load_calibration
 from mission.plan.check import CheckResult, site_geometry
 from mission.plan.compile import CheckStep, LineStep, TurnStep, WorkStep, compile_plan
 from mission.plan.geometry import footprints
 from mission.plan.landmarks import SightingParams, check_covariance
 from mission.plan.model import Plan
-from vehicle.calibration import VehicleCalibration, apply_calibration
+from vehicle.calibration import VehicleCalibration, apply_calibration, calibration_sigma
 from vehicle.params import ControllerParams
 from vehicle.pose import Pose
 from vehicle.sim.batch import (
@@ -52,6 +54,7 @@ __all__ = [
     "Prediction",
     "StationPrediction",
     "contact_probe",
+    "load_calibrated_unit",
     "mission_ops",
     "predict_plan",
     "station_prediction",
@@ -389,3 +392,11 @@ def predict_plan(
             result.vehicle_steps * profile.period_s / seconds if seconds > 0 else 0.0
         ),
     )
+
+
+def load_calibrated_unit(path: Path | None) -> CalibratedUnit | None:
+    """A ``--calibration`` file with its fit's 1σ, for a prediction of that unit."""
+    calibration = load_calibration(path)
+    if calibration is None or path is None:
+        return None
+    return CalibratedUnit(calibration, calibration_sigma(path))

@@ -37,10 +37,10 @@ from mission.analysis.predict import (
     station_prediction,
 )
 from mission.common.findings import Mark
-from mission.execution.executor import StopCause
 from mission.execution.session import MissionRun, carry_out
 from mission.execution.vehicles import open_simulated
-from mission.files.rundir import RunMeta, start_run
+from mission.files.records import RunMeta, StopCause
+from mission.files.rundir import start_run
 from mission.plan.check import CheckResult
 from mission.plan.compile import Step, WorkStep, compile_plan
 from mission.plan.model import Plan

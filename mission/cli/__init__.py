@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 
 import typer
+from typer._click.core import Context as _Context  # typer's own click, which it vendors
+from typer.core import TyperGroup
 
 from mission.cli import calibrate as calibrate_command
 from mission.cli import imports as import_commands
@@ -17,13 +19,33 @@ from mission.cli import report as report_command
 from mission.cli import run as run_command
 from mission.cli import sim as sim_commands
 from mission.cli import vehicle as vehicle_commands
+from mission.cli.common import exit_on_error
+from mission.common.errors import TrackpilotError
+
+
+class _Commands(TyperGroup):
+    """The root of the command tree: every command's typed errors end here, as one line
+    and their exit code (the commands themselves pick no exit codes for errors)."""
+
+    def invoke(self, ctx: _Context) -> object:
+        try:
+            return super().invoke(ctx)
+        except TrackpilotError as error:
+            raise exit_on_error(error) from None
+
 
 app = typer.Typer(
+    cls=_Commands,
     name="trackpilot",
     help="Plan, check and run the missions of a tracked construction robot vehicle.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    # Plain help: rich's help renderer (markdown, tables) costs more than the rest of
+    # `--help` together, and the help reads the same.
+    rich_markup_mode=None,
+    # Wide enough that each command's one-line description is shown whole.
+    context_settings={"max_content_width": 120, "terminal_width": 120},
 )
 app.command("run")(run_command.run)
 app.command("replay")(replay_command.replay)

@@ -9,13 +9,7 @@ from typing import Annotated
 
 import typer
 
-from mission.analysis.calibrate import NAMES, FitError, fit_calibration
-from mission.cli.common import err as _err
-from mission.cli.common import fail
 from mission.cli.common import out as _out
-from mission.files.odometry_log import LogError, load_runs
-from vehicle.calibration import CalibrationError, VehicleCalibration
-from vehicle.params import ControllerParams
 
 _UNITS = {
     "left_wheel_diameter_m": ("mm", 1000.0),
@@ -55,28 +49,16 @@ def calibrate(
 ) -> None:
     """Estimate the effective wheel diameters, track distance, R_x/R_y of left and right
     turns and the gyro scale from runs with measured poses."""
-    try:
-        logs = load_runs(runs)
-        before = (
-            VehicleCalibration.load(start)
-            if start is not None
-            else VehicleCalibration.of(ControllerParams())
-        )
-        fit = fit_calibration(logs, before)
-    except (LogError, FitError, CalibrationError) as exc:
-        raise fail(f"{exc}", 1) from None
-    report = fit.report()
-    report["runs"] = [str(r.path) for r in logs]
-    try:
-        fit.calibration.save(output, {"fit": report})
-    except OSError as exc:
-        _err.print(f"error: cannot write {output}: {exc.strerror or exc}", markup=False)
-        raise typer.Exit(2) from None
+    from mission.analysis.calibrate import NAMES
+    from mission.usecases.calibrate import calibrate_runs
+
+    fit, report = calibrate_runs(runs, output, start)
+    logs = report.pop("logs")
     if as_json:
         typer.echo(json.dumps({**report, "output": str(output)}))
         return
     _out.print(
-        f"{len(logs)} logs, {fit.measurements} measured poses; position residual RMS "
+        f"{logs} logs, {fit.measurements} measured poses; position residual RMS "
         f"{fit.rms_before_m * 1000:.1f} mm with the drawing's values -> "
         f"{fit.rms_after_m * 1000:.1f} mm calibrated",
         markup=False,

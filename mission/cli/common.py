@@ -2,19 +2,19 @@
 
 from __future__ import annotations
 
-from enum import IntEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import typer
-from rich.console import Console
 
-from mission.execution.vehicles import load_calibrated_unit, load_calibration
-from mission.plan import CheckResult, LoadResult, Plan, PlanFileError, check_plan, load_plan
-from vehicle.calibration import CalibrationError, VehicleCalibration
+from mission.common.errors import ExitCode, TrackpilotError
 
 if TYPE_CHECKING:
+    from rich.console import Console
+
     from mission.analysis.predict import CalibratedUnit
+    from mission.plan import CheckResult, LoadResult, Plan
+    from vehicle.calibration import VehicleCalibration
 
 __all__ = [
     "ExitCode",
@@ -25,44 +25,30 @@ __all__ = [
     "predict_option",
     "read_calibrated_unit",
     "read_calibration",
-    "read_secret",
     "say",
     "valid_plan",
 ]
 
+
 # soft_wrap: rich would otherwise wrap file:line:col lines at 80 columns.
-err = Console(stderr=True, soft_wrap=True)
-out = Console(soft_wrap=True)
+class _Console:
+    """A rich console made when first used: importing rich costs more than a command's
+    whole ``--help``."""
+
+    def __init__(self, **options: Any) -> None:
+        self._options = options
+        self._console: Console | None = None
+
+    def __getattr__(self, name: str) -> Any:
+        if self._console is None:
+            from rich.console import Console
+
+            self._console = Console(**self._options)
+        return getattr(self._console, name)
 
 
-class ExitCode(IntEnum):
-    """The commands' exit codes (README: Commands)."""
-
-    COMPLETED = 0
-    FAILED = 1  # an invalid plan, a robot failure without --skip-failed
-    USAGE = 2
-    STOPPED = 3  # e-stop or vehicle fault: reset, then --resume
-    LINK_LOST = 4
-    # The mission completed, but not every station is known to be within tolerance:
-    # some are unverified or outside, or failed and skipped (--skip-failed).
-    COMPLETED_UNSETTLED = 5
-    DISK_FULL = 6  # the run's files could not be written: free space, then --resume
-    COLLISION = 7  # the simulated vehicle touched a wall, an obstacle or the boundary
-    INTEGRITY = 8  # the uncertainty no longer fit the room, no check restored it
-    INTERRUPTED = 130  # Ctrl-C: a controlled stop
-
-
-def read_secret(path: Path | None) -> bytes | None:
-    """A shared secret from its file (16 characters at least), or exit 2 saying why."""
-    if path is None:
-        return None
-    try:
-        data = path.read_bytes().strip()
-    except OSError as exc:
-        raise fail(f"cannot read the secret file {path}: {exc.strerror or exc}") from None
-    if len(data) < 16:
-        raise fail(f"the secret in {path} is too short: use at least 16 characters")
-    return data
+err = cast("Console", _Console(stderr=True, soft_wrap=True))
+out = cast("Console", _Console(soft_wrap=True))
 
 
 def say(message: str) -> None:
@@ -70,22 +56,26 @@ def say(message: str) -> None:
     err.print(message, markup=False, highlight=False)
 
 
-def fail(message: str, code: int = ExitCode.USAGE) -> typer.Exit:
-    """Print ``error: message`` on stderr; the exit to raise."""
-    say(f"error: {message}")
-    return typer.Exit(code)
+def fail(message: str, code: int = ExitCode.USAGE) -> TrackpilotError:
+    """The error to raise for ``message``: the command line prints it as ``error:
+    message`` and exits with ``code`` (:func:`exit_on_error`)."""
+    return TrackpilotError(message, exit_code=ExitCode(code))
+
+
+def exit_on_error(error: TrackpilotError) -> typer.Exit:
+    """The one place an error becomes what the user sees: ``error: message`` on
+    stderr, and the exit code of its kind."""
+    for line in error.details:
+        say(line)
+    say(f"error: {error}")
+    return typer.Exit(error.exit_code)
 
 
 def valid_plan(path: Path, refused: str) -> tuple[Plan, CheckResult]:
-    """The plan at ``path``, loaded and checked; when it is not valid, its errors as
-    ``path:line:col: error: ...``, then ``error: <path> <refused>``, and exit 1."""
-    loaded, checked = load_and_check(path)
-    if checked is None or not checked.valid or loaded.plan is None:
-        for f in checked.findings if checked is not None else loaded.findings:
-            if f.severity == "error":
-                say(f.format(str(path)))
-        raise fail(f"{path} {refused}", ExitCode.FAILED)
-    return loaded.plan, checked
+    """The plan at ``path``, loaded and checked (``mission.usecases.plans``)."""
+    from mission.usecases.plans import checked_plan
+
+    return checked_plan(path, refused)
 
 
 def predict_option(help_text: str) -> Any:
@@ -96,27 +86,21 @@ def predict_option(help_text: str) -> Any:
 def load_and_check(
     path: Path, *, desk_accuracy: bool = True
 ) -> tuple[LoadResult, CheckResult | None]:
-    """Load and check a plan; a file that cannot be read exits 2 with one line."""
-    try:
-        loaded = load_plan(path)
-    except PlanFileError as exc:
-        raise fail(str(exc)) from None
-    if loaded.plan is None:
-        return loaded, None
-    return loaded, check_plan(loaded.plan, desk_accuracy=desk_accuracy)
+    """Load and check a plan (``mission.usecases.plans``)."""
+    from mission.usecases.plans import load_and_check as load
+
+    return load(path, desk_accuracy=desk_accuracy)
 
 
 def read_calibration(path: Path | None) -> VehicleCalibration | None:
-    """A ``--calibration`` file, or exit 2 saying what is wrong with it."""
-    try:
-        return load_calibration(path)
-    except CalibrationError as exc:
-        raise fail(str(exc)) from None
+    """A ``--calibration`` file (CalibrationError, exit 2, saying what is wrong), or None."""
+    from mission.execution.vehicles import load_calibration
+
+    return load_calibration(path)
 
 
 def read_calibrated_unit(path: Path | None) -> CalibratedUnit | None:
-    """A ``--calibration`` file with its fit's 1σ, or exit 2 saying what is wrong."""
-    try:
-        return load_calibrated_unit(path)
-    except CalibrationError as exc:
-        raise fail(str(exc)) from None
+    """A ``--calibration`` file with its fit's 1σ, for a prediction of that unit."""
+    from mission.analysis.predict import load_calibrated_unit
+
+    return load_calibrated_unit(path)

@@ -7,10 +7,8 @@ from typing import Annotated
 
 import typer
 
-from mission.cli.common import ExitCode, fail, say
-from mission.cli.planner import Output, write_atomically
-from mission.imports.drawing import DrawingError, ImportOptions, import_drawing
-from mission.plan import parse_plan
+from mission.cli.common import say
+from mission.cli.planner import Output
 
 __all__ = ["import_command"]
 
@@ -53,6 +51,9 @@ def import_command(
     ] = None,
 ) -> None:
     """Make a stations-only site file from a DXF drawing, for `plan route`."""
+    from mission.imports.drawing import ImportOptions
+    from mission.usecases.imports import import_site
+
     layers = tuple(part.strip() for part in (obstacles or "").split(",") if part.strip())
     opts = ImportOptions(
         boundary=boundary,
@@ -65,16 +66,7 @@ def import_command(
         name=name,
         points=points,
     )
-    try:
-        result = import_drawing(drawing, opts)
-    except DrawingError as exc:
-        raise fail(f"{exc}; nothing was written", ExitCode.FAILED) from None
-    loaded = parse_plan(result.text)
-    if loaded.plan is None:
-        for finding in loaded.findings:
-            say(finding.format(str(output)))
-        raise fail(f"{drawing} gives a site file that does not load (above); nothing was written")
-    write_atomically(output, result.text)
+    result = import_site(drawing, opts, output)
     for layer, count in result.counts.items():
         say(f"layer {layer}: {count} entities")
     for what, count in sorted(result.ignored.items()):

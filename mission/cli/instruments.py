@@ -9,28 +9,16 @@ import threading
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
+if TYPE_CHECKING:
+    from mission.instruments.feed import InstrumentRig
+    from mission.instruments.setup import InstrumentConfig
+    from mission.links.vehicle_link import VehicleLink
+    from mission.robot.client import TcpRobot
 import typer
 
-from mission.cli.common import ExitCode, fail, read_secret, say
-from mission.instruments.feed import InstrumentRig
-from mission.instruments.setup import InstrumentConfig, load_instrument_config
-from mission.instruments.simulated import VehicleWorld
-from mission.instruments.total_station import (
-    GeoComTotalStation,
-    TotalStationError,
-    connect_geocom,
-    parse_instrument_address,
-)
-from mission.links.tcp import TcpLink, parse_address
-from mission.links.vehicle_link import VehicleLink
-from mission.plan import PlanFileError
-from mission.robot.client import RobotRefused, TcpRobot
-from mission.robot.server import RobotFaults, RobotServer
-from vehicle.server import is_loopback
-from vehicle.sim.geocom import InstrumentServer, SimulatedInstrument
+from mission.cli.common import ExitCode, fail, say
 
 __all__ = ["open_instrument", "open_robot", "robot_app", "sim_total_station"]
 
@@ -39,6 +27,9 @@ robot_app = typer.Typer(help="The robot's side of the robot protocol.", no_args_
 
 def _config(path: Path) -> InstrumentConfig:
     """The set-up file, or exit 2 with every problem at its line."""
+    from mission.instruments.setup import load_instrument_config
+    from mission.plan import PlanFileError
+
     try:
         loaded = load_instrument_config(path)
     except PlanFileError as exc:
@@ -58,6 +49,15 @@ def open_instrument(
 ) -> InstrumentRig:
     """The total station at ``address`` set up from ``setup_file`` and locked onto the
     vehicle's prism near ``aim``; exit 1 (2 for a bad address or file) saying why."""
+    from mission.instruments.feed import InstrumentRig
+    from mission.instruments.total_station import (
+        GeoComTotalStation,
+        TotalStationError,
+        connect_geocom,
+        parse_instrument_address,
+    )
+    from mission.links.tcp import TcpLink
+
     try:
         parse_instrument_address(address)
     except ValueError as exc:
@@ -87,6 +87,10 @@ def open_instrument(
 
 
 def open_robot(address: str, secret_file: Path | None) -> TcpRobot:
+    from mission.common.secret import read_secret
+    from mission.links.tcp import parse_address
+    from mission.robot.client import RobotRefused, TcpRobot
+
     try:
         host, port = parse_address(address)
     except ValueError as exc:
@@ -129,6 +133,12 @@ def sim_total_station(
     seed: Annotated[int, typer.Option(min=0, help="Seed of the instrument's noise.")] = 1,
 ) -> None:
     """Serve a simulated robotic total station (GeoCOM, TCP) tracking the simulated vehicle."""
+    import numpy as np
+
+    from mission.instruments.simulated import VehicleWorld
+    from mission.links.tcp import TcpLink, parse_address
+    from vehicle.sim.geocom import InstrumentServer, SimulatedInstrument
+
     loaded = _config(config)
     params = loaded.simulated
     if params is None:
@@ -215,6 +225,10 @@ def robot_serve(
     ] = False,
 ) -> None:
     """Serve a robot over the robot protocol (docs/robot-protocol.md) to try a run or a driver."""
+    from mission.common.secret import read_secret
+    from mission.robot.server import RobotFaults, RobotServer
+    from vehicle.server import is_loopback
+
     if not sim:
         raise fail(
             "robot serve needs --sim: trackpilot drives a real robot through its controller's "

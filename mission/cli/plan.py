@@ -8,22 +8,9 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich import box
-from rich.table import Table
 
-from mission.cli.common import err as _err
-from mission.cli.common import fail, load_and_check, predict_option
 from mission.cli.common import out as _out
-from mission.execution.vehicles import CONTROLLERS
-from mission.plan import (
-    CheckResult,
-    Finding,
-    Plan,
-    compile_plan,
-)
-from mission.plan.compile import LegsUpStep, WorkStep
-from mission.plan.svg import render_svg
-from vehicle.pose import wrap_angle
+from mission.cli.common import predict_option
 
 app = typer.Typer(help="Show and improve site plans.", no_args_is_help=True)
 
@@ -50,11 +37,9 @@ def validate(
     ] = "improved",
 ) -> None:
     """Check a site plan: every error and warning at file:line:column, then a summary."""
-    if controller not in CONTROLLERS:
-        raise fail(f"--controller must be 'paper' or 'improved', not {controller!r}")
-    loaded, checked = load_and_check(plan, desk_accuracy=not predict)
-    if predict and checked is not None and loaded.plan is not None and checked.valid:
-        _use_prediction(loaded.plan, checked, predict, controller)
+    from mission.usecases.plans import validate_plan
+
+    loaded, checked = validate_plan(plan, predict=predict, controller=controller)
     findings = checked.findings if checked is not None else loaded.findings
     summary = checked.summary if checked is not None else None
     valid = not any(f.severity == "error" for f in findings)
@@ -70,7 +55,7 @@ def validate(
         )
     else:
         for f in findings:
-            _out.print(f.format(str(plan)), markup=False, highlight=False)
+            typer.echo(f.format(str(plan)))
         errors = sum(1 for f in findings if f.severity == "error")
         warnings = len(findings) - errors
         verdict = "valid" if valid else "invalid"
@@ -85,7 +70,7 @@ def validate(
                 f"{_count(summary.turns, 'turn')}, about {summary.duration_s / 60:.0f} min, "
                 f"least clearance {clear}"
             )
-        _out.print(line, markup=False, highlight=False)
+        typer.echo(line)
     if not valid:
         raise typer.Exit(1)
 
@@ -103,13 +88,15 @@ def show(
     ] = 0,
 ) -> None:
     """The plan's movement commands with nominal poses and clearances; --svg draws it."""
-    loaded, checked = load_and_check(plan)
-    if checked is None or loaded.plan is None:
-        for f in loaded.findings:
-            _err.print(f.format(str(plan)), markup=False, highlight=False)
-        raise fail(f"{plan} does not load; fix the errors above (trackpilot validate)", 1)
-    p = loaded.plan
-    steps = compile_plan(p, checked.items)
+    from rich import box
+    from rich.table import Table
+
+    from mission.plan.compile import LegsUpStep, WorkStep
+    from mission.usecases.plans import show_plan
+    from vehicle.pose import wrap_angle
+
+    shown = show_plan(plan, svg, predict)
+    p, checked, steps = shown.plan, shown.checked, shown.steps
     clearance = checked.clearance_by_item()
     table = Table(title=f"{p.name} ({plan})", box=box.SIMPLE_HEAD, pad_edge=False)
     table.add_column("#", justify="right", no_wrap=True)
@@ -139,73 +126,9 @@ def show(
     for f in checked.findings:
         _out.print(f.format(str(plan)), markup=False, highlight=False)
     if svg is not None:
-        try:
-            ellipses = None
-            if predict and checked.valid:
-                from mission.analysis.predict import predict_plan
-
-                stations = predict_plan(p, checked, runs=predict).stations
-                ellipses = {s.id: s.ellipse() for s in stations}
-                # The stations' colours then say what the prediction says.
-                checked.predicted_error_m.update({s.id: s.p95_error_m for s in stations})
-            svg.write_text(render_svg(p, checked, ellipses=ellipses), encoding="utf-8")
-        except OSError as exc:
-            raise fail(f"cannot write {svg}: {exc.strerror or exc}") from None
         _out.print(f"drawn to {svg}", markup=False, highlight=False)
     if errors:
         raise typer.Exit(1)
-
-
-CONTACT_WARNING_SHARE = 0.01  # a leg where 1 % of the simulated units touch is worth a warning
-
-
-def _use_prediction(p: Plan, checked: CheckResult, runs: int, controller: str) -> None:
-    """The stations' accuracy warnings from the Monte Carlo prediction (the check was
-    made without the desk estimate's)."""
-    from mission.analysis.predict_missions import predict_for
-    from mission.execution.executor import missing_capability
-    from mission.execution.vehicles import controller_params
-    from vehicle.protocol import Capabilities
-
-    steps = compile_plan(p, checked.items)
-    missing = missing_capability(p.name, steps, Capabilities.of(controller_params(controller)))
-    if missing is not None:
-        raise fail(
-            f"--predict: {p.name!r} has landmark checks, which the paper's controller "
-            "cannot fuse (neither can it run the plan): use --controller improved"
-        )
-    prediction = predict_for(p, checked, controller=controller, runs=runs)
-    how = (
-        "the paper's controller, driving on"
-        if controller == "paper"
-        else "the improved controller, stopped by its bumper"
-    )
-    marks = {s.id: s.mark for s in p.stations}
-    for s in prediction.stations:
-        checked.predicted_error_m[s.id] = s.p95_error_m
-        if s.p_within_tolerance < 0.95:
-            checked.findings.append(
-                Finding.at(
-                    marks[s.id],
-                    "warning",
-                    f"station {s.id} may miss its ±{p.tolerance_m * 1000:.0f} mm tolerance: "
-                    f"in {runs} simulated missions {s.p_within_tolerance * 100:.0f} % stood "
-                    f"within it, p95 placement {s.placement_p95_m * 1000:.0f} mm; add a "
-                    "landmark check or shorten the route to it",
-                )
-            )
-    for leg in prediction.legs:
-        if leg.p_contact >= CONTACT_WARNING_SHARE:
-            checked.findings.append(
-                Finding.at(
-                    leg.mark,
-                    "warning",
-                    f"{leg.what}: in {runs} simulated missions {leg.p_contact * 100:.0f} % of "
-                    f"the units that began it touch {leg.touched} in it ({how}); add a "
-                    "landmark check before it or route it with more clearance",
-                )
-            )
-    checked.findings.sort(key=lambda f: (f.line, f.column, f.severity))
 
 
 def _count(n: int, noun: str) -> str:

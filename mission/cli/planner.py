@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -15,9 +14,10 @@ import typer
 from mission.cli.common import err as _err
 from mission.cli.common import fail
 from mission.cli.common import out as _out
-from mission.common.yaml_source import read_text
-from mission.plan import Plan, PlanFileError, parse_plan
-from mission.planner.field import PlannerParams
+from mission.planner.params import PlannerParams
+
+if TYPE_CHECKING:
+    from mission.plan import Plan
 
 if TYPE_CHECKING:
     from mission.planner.planner import Outcome
@@ -74,6 +74,9 @@ Resolution = Annotated[
 
 
 def _load(path: Path) -> tuple[Plan, str]:
+    from mission.common.yaml_source import read_text
+    from mission.plan import PlanFileError, parse_plan
+
     try:
         source = read_text(path)
     except PlanFileError as exc:
@@ -89,18 +92,6 @@ def _load(path: Path) -> tuple[Plan, str]:
         )
         raise typer.Exit(1)
     return loaded.plan, source
-
-
-def write_atomically(path: Path, text: str) -> None:
-    """``text`` to ``path`` through a temporary file: never half a file; exit 2 saying why."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        _err.print(f"error: cannot write {path}: {exc.strerror or exc}", markup=False)
-        raise typer.Exit(2) from None
 
 
 def _fmt(value: object, unit: str = "") -> str:
@@ -174,6 +165,7 @@ def _carry_out(
     show_order: bool = False,
 ) -> None:
     """Load, plan, write and report; a plan that cannot be made valid exits 1."""
+    from mission.common.textfile import write_atomically
     from mission.planner.planner import PlanningError
 
     p, source = _load(path)
@@ -252,6 +244,7 @@ def optimise(
 
 
 def _accuracy(path: Path, output: Path, within: float | None, runs: int, as_json: bool) -> None:
+    from mission.common.textfile import write_atomically
     from mission.planner.accuracy import insert_checks
     from mission.planner.planner import PlanningError
 

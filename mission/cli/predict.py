@@ -5,29 +5,21 @@ from __future__ import annotations
 import json
 import math
 import sys
-import tempfile
 import time
-from concurrent.futures.process import BrokenProcessPool
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich import box
-from rich.table import Table
 
-from mission.analysis.predict import CalibratedUnit, Prediction
-from mission.cli.common import ExitCode, fail, say, valid_plan
 from mission.cli.common import out as _out
-from mission.cli.common import read_calibrated_unit as load_calibrated_unit
-from mission.execution.executor import missing_capability
-from mission.execution.vehicles import CONTROLLERS, controller_params
-from mission.plan import CheckResult, Plan
-from mission.plan.compile import compile_plan
-from vehicle.protocol import Capabilities
+
+if TYPE_CHECKING:
+    from mission.analysis.predict import Prediction
 
 MAX_LEGS_SHOWN = 5
-BATCH_RUNS = 1000  # the batch's default: thousands of units cost seconds
-MISSION_RUNS = 100  # whole missions cost seconds each
+BATCH_RUNS = 1000  # the batch's default (mission/usecases/predict.py)
+MISSION_RUNS = 100
 
 
 def predict(
@@ -82,51 +74,31 @@ def predict(
 ) -> None:
     """Predict each station's error and placement: N simulated missions on units of the
     vehicle profile, with the controller that runs (as `run`, the improved one)."""
-    if controller not in CONTROLLERS:
-        raise fail(f"--controller must be 'paper' or 'improved', not {controller!r}")
-    if total_station and controller == "paper":
-        raise fail(
-            "--total-station needs --controller improved: the paper's controller has no "
-            "filter to fuse the fixes"
-        )
-    p, checked = valid_plan(plan, "is not valid; fix it first (trackpilot validate)")
-    missing = missing_capability(
-        p.name, compile_plan(p, checked.items), Capabilities.of(controller_params(controller))
+    from mission.usecases.predict import PredictRequest, predict_request
+
+    request = PredictRequest(
+        plan=plan,
+        controller=controller,
+        total_station=total_station,
+        runs=runs,
+        seed=seed,
+        jobs=jobs,
+        calibration=calibration,
     )
-    if missing is not None:
-        # The run's words name run's options; here the choice is predict's.
-        raise fail(
-            f"{p.name!r} has landmark checks, which the paper's controller cannot fuse "
-            "(neither can it run the plan): predict it with --controller improved"
-        )
-    unit = load_calibrated_unit(calibration)
-    default = BATCH_RUNS if controller == "paper" else MISSION_RUNS
-    result = _predicted(p, checked, controller, runs or default, seed, jobs, total_station, unit)
+    p, result = predict_request(request, _progress())
     if as_json:
         typer.echo(json.dumps(result.to_json()))
         return
     _print(p.name, p.tolerance_m, result, calibration)
 
 
-def _predicted(
-    p: Plan,
-    checked: CheckResult,
-    controller: str,
-    runs: int,
-    seed: int,
-    jobs: int | None,
-    total_station: bool,
-    unit: CalibratedUnit | None,
-) -> Prediction:
-    """The prediction, with its progress on a terminal; Ctrl-C and a dead worker
-    process as one-line errors."""
-    from mission.analysis.predict_missions import predict_for
-
+def _progress() -> Callable[[int, int], None]:
+    """The missions done, on a terminal only and at most twice a second: a log gets the
+    result alone."""
     began = time.monotonic()
     shown = [0.0]
 
     def progress(done: int, total: int) -> None:
-        # On a terminal only, at most twice a second: a log gets the result alone.
         now = time.monotonic()
         if not sys.stderr.isatty() or (now - shown[0] < 0.5 and done < total):
             return
@@ -136,34 +108,7 @@ def _predicted(
         sys.stderr.write(f"\rpredicting: {done} of {total} missions, {left:.0f} s left  {end}")
         sys.stderr.flush()
 
-    try:
-        return predict_for(
-            p,
-            checked,
-            controller=controller,
-            runs=runs,
-            seed=seed,
-            total_station=total_station,
-            unit=unit,
-            jobs=jobs,
-            progress=progress,
-        )
-    except KeyboardInterrupt:
-        say("\nerror: prediction interrupted; nothing was written")
-        raise typer.Exit(ExitCode.INTERRUPTED) from None
-    except OSError as exc:
-        # Each mission keeps its run files in a temporary directory while it runs.
-        raise fail(
-            f"a simulated mission could not keep its files ({exc.strerror or exc}): free "
-            f"space in {tempfile.gettempdir()}, or point TMPDIR at a disk that has it",
-            ExitCode.FAILED,
-        ) from None
-    except BrokenProcessPool as exc:
-        raise fail(
-            f"a prediction worker process died ({exc}); try --jobs 1, or fewer --runs if "
-            "the machine is short of memory",
-            ExitCode.FAILED,
-        ) from None
+    return progress
 
 
 def _mm(value: float) -> str:
@@ -174,6 +119,9 @@ def _mm(value: float) -> str:
 
 
 def _print(name: str, tolerance_m: float, result: Prediction, calibration: Path | None) -> None:
+    from rich import box
+    from rich.table import Table
+
     who = f" of the unit of {calibration.name}" if calibration is not None else ""
     law = "the paper's controller" if result.controller == "paper" else "the improved controller"
     if result.total_station:

@@ -8,20 +8,14 @@ import os
 import subprocess
 import warnings
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from mission.cli.common import fail, out, say
-from mission.files.replay import (
-    RecordingSummary,
-    ReplayError,
-    TornRecording,
-    recordings_in,
-    screenshot,
-    summarise,
-    viewer,
-)
+
+if TYPE_CHECKING:
+    from mission.files.replay import RecordingSummary
 
 
 def replay(
@@ -51,6 +45,8 @@ def replay(
     as_json: Annotated[bool, typer.Option("--json", help="With --summary: as JSON.")] = False,
 ) -> None:
     """Open a run's recording in the viewer; or serve it, screenshot it, summarise it."""
+    from mission.files.replay import ReplayError, TornRecording, recordings_in
+
     if at is not None and (screenshot_to is None or not math.isfinite(at) or at < 0):
         raise fail("--at needs --screenshot and a time of zero or more seconds")
     if screenshot_to is not None:
@@ -80,6 +76,8 @@ def _replay(
     summary: bool,
     as_json: bool,
 ) -> None:
+    from mission.files.replay import screenshot, summarise, viewer
+
     if summary:
         results = [summarise(f) for f in files]
         if as_json:

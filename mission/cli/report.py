@@ -7,9 +7,7 @@ from typing import Annotated
 
 import typer
 
-from mission.cli.common import ExitCode, fail, out, say
-from mission.cli.planner import write_atomically
-from mission.reports.as_built import ReportError, drawing_of, read_as_built
+from mission.cli.common import out, say
 
 __all__ = ["report"]
 
@@ -41,24 +39,10 @@ def report(
     ] = None,
 ) -> None:
     """Where each station really was, against the plan, with its evidence."""
-    try:
-        built = read_as_built(run_dir, plan)
-    except ReportError as exc:
-        raise fail(str(exc), ExitCode.FAILED) from None
-    text = built.csv_text()
+    from mission.usecases.report import report_run
+
+    done = report_run(run_dir, plan, csv_file=csv_file, dxf_file=dxf_file, html_file=html_file)
     if csv_file is None and dxf_file is None and html_file is None:
-        out.print(text, end="", markup=False, highlight=False)
-        return
-    if csv_file is not None:
-        write_atomically(csv_file, text)
-        say(f"wrote {csv_file}: {len(built.stations)} stations")
-    if dxf_file is not None:
-        over = drawing_of(built.plan_file)
-        try:
-            built.write_dxf(dxf_file, over)
-        except (ReportError, OSError) as exc:
-            raise fail(f"cannot write {dxf_file}: {exc}", ExitCode.FAILED) from None
-        say(f"wrote {dxf_file}" + (f" over {over}" if over else "") + ", layer TRACKPILOT-AS-BUILT")
-    if html_file is not None:
-        write_atomically(html_file, built.html_text())
-        say(f"wrote {html_file}")
+        out.print(done.built.csv_text(), end="", markup=False, highlight=False)
+    for line in done.written:
+        say(line)

@@ -4,78 +4,22 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
-import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich import box
-from rich.table import Table
 
-from mission.cli.common import (
-    ExitCode,
-    err,
-    fail,
-    out,
-    predict_option,
-    read_calibrated_unit,
-    say,
-    valid_plan,
-)
-from mission.cli.instruments import open_instrument, open_robot
-from mission.execution.executor import (
-    MissionReport,
-    StationResult,
-    StopCause,
-    missing_capability,
-    restore_results,
-)
-from mission.execution.session import MissionRun, carry_out
-from mission.execution.vehicles import (
-    CONTROLLERS,
-    VehicleOpenError,
-    controller_params,
-    open_vehicle,
-)
-from mission.files.rundir import (
-    Checkpoint,
-    DiskFullError,
-    RunDir,
-    RunDirError,
-    RunMeta,
-    plan_hash,
-    recorded_vehicle,
-    resume_run,
-    start_run,
-)
-from mission.instruments.feed import InstrumentRig
-from mission.instruments.total_station import parse_instrument_address
-from mission.links.vehicle_link import Capabilities, LinkStatus, VehicleLink
-from mission.plan import compile_plan
-from mission.plan.check import keep_out_at
-from mission.plan.compile import Step
-from mission.plan.model import Plan
-from mission.robot.client import TcpRobot
-from vehicle.pose import wrap_angle
+from mission.cli.common import ExitCode, err, out, predict_option, say
 
 if TYPE_CHECKING:
-    pass
-
-# The exit code of each way a mission can stop (README: Commands).
-EXIT_CODES = {
-    None: ExitCode.COMPLETED,
-    StopCause.VEHICLE: ExitCode.STOPPED,
-    StopCause.ROBOT: ExitCode.FAILED,
-    StopCause.LINK: ExitCode.LINK_LOST,
-    StopCause.OPERATOR: ExitCode.INTERRUPTED,
-    StopCause.REFUSED: ExitCode.FAILED,
-    StopCause.DISK_FULL: ExitCode.DISK_FULL,
-    StopCause.COLLISION: ExitCode.COLLISION,
-    StopCause.INTEGRITY: ExitCode.INTEGRITY,
-}
+    from mission.files.records import MissionReport, StationResult
+    from mission.links.vehicle_link import LinkStatus
+    from mission.plan.compile import Step
+    from mission.usecases.run import RunHooks
 
 
 def run(
@@ -190,53 +134,50 @@ def run(
     as_json: Annotated[bool, typer.Option("--json", help="Print the report as JSON.")] = False,
 ) -> None:
     """Carry out a site plan: check it, drive it station by station, report each station."""
-    vehicle = _run_vehicle(vehicle, resume)
-    _check_options(vehicle, controller, total_station, calibration, view)
-    _check_instruments(vehicle, total_station, robot)
-    controller = controller or "improved"
-    unit = read_calibrated_unit(calibration)
-    p, checked = valid_plan(plan, "is not a valid plan: nothing was sent to the vehicle")
-    steps = compile_plan(p, checked.items)
-    # In process (a new run) the controller is known now.
-    in_process = controller if vehicle == "sim" and resume is None else None
-    _refuse_early(plan, p, steps, fail_station, in_process, robot)
-    meta = RunMeta(
-        plan_file=str(plan),
-        plan_hash=plan_hash(plan),
-        seed=seed,
+    from mission.usecases.run import EXIT_CODES, RunHooks, RunRequest, run_mission
+
+    request = RunRequest(
+        plan=plan,
         vehicle=vehicle,
+        seed=seed,
         controller=controller,
-        total_station=total_station == "sim",
-        calibration=None if unit is None else unit.calibration.to_json_values(),
-        instrument=None if total_station in (None, "sim") else total_station,
-        instrument_setup=None if setup is None else str(setup),
-        robot=robot,
-    )
-    run_dir, meta, checkpoint = _open_run_dir(resume, out_dir, p, meta, len(steps))
-    _refuse_in_keep_out(p, checkpoint)
-    link = _open_link(vehicle, p, meta, checkpoint, realtime, secret_file)
-    rig, wired_robot = _open_instruments(link, p, meta, checkpoint, robot_secret_file)
-    mission = MissionRun(
-        plan=p,
-        checked=checked,
-        steps=steps,
-        run_dir=run_dir,
-        meta=meta,
-        checkpoint=checkpoint,
-        link=link,
+        out_dir=out_dir,
+        resume=resume,
+        skip_failed=skip_failed,
+        fail_stations=tuple(fail_station or ()),
+        realtime=realtime,
+        secret_file=secret_file,
         record=record,
         view=view,
         serve=serve,
+        total_station=total_station,
+        setup=setup,
+        robot=robot,
+        robot_secret_file=robot_secret_file,
+        calibration=calibration,
         predict_runs=predict,
-        calibrated_unit=unit,
-        skip_failed=skip_failed,
-        fail_stations=frozenset(fail_station or ()),
-        instrument=rig,
-        robot=wired_robot,
     )
-    report = _carry_out(mission, None if as_json else _Progress(steps, len(p.stations)))
+    progress = None if as_json else _Progress()
+    hooks = RunHooks(
+        say=say,
+        progress=None if progress is None else progress.update,
+        prepared=None if progress is None else progress.prepared,
+        on_serving=lambda address: say(
+            f"live recording served on loopback: connect a viewer with `rerun --connect {address}`"
+        ),
+    )
+    try:
+        with _stop_on_signals(hooks):
+            report = run_mission(request, hooks)
+    finally:
+        if progress is not None:
+            progress.close()
     _print_report(report, as_json)
-    code = EXIT_CODES[report.cause]
+    _exit(report, EXIT_CODES[report.cause], as_json)
+
+
+def _exit(report: MissionReport, code: ExitCode, as_json: bool) -> None:
+    """The run's last words and its exit code (README: Commands)."""
     if report.unwritten:
         for what in report.unwritten:
             say(f"error: not written: {what}")
@@ -270,195 +211,14 @@ def run(
         )
 
 
-def _run_vehicle(vehicle: str | None, resume: Path | None) -> str:
-    """The vehicle to run on: the one asked for, or on resume the one the run was on."""
-    recorded = None if resume is None else recorded_vehicle(resume)
-    if recorded is None:
-        return vehicle or "sim"  # a new run, or resume_run says what is wrong with it
-    if vehicle is None:
-        return recorded
-    if (vehicle == "sim") != (recorded == "sim"):
-        raise fail(
-            f"the run in {resume} was on --vehicle {recorded}, not {vehicle}: a run resumes "
-            f"only on its own vehicle (leave --vehicle out to use {recorded})"
-        )
-    return vehicle
-
-
-def _refuse_early(
-    path: Path,
-    p: Plan,
-    steps: list[Step],
-    fail_station: list[str] | None,
-    in_process: str | None,
-    robot: str | None,
-) -> None:
-    """What the plan cannot be run with, refused before any file is written;
-    ``in_process``: the in-process vehicle's controller (known now), or None."""
-    unknown = sorted(set(fail_station or ()) - {st.id for st in p.stations})
-    if unknown:
-        ids = ", ".join(st.id for st in p.stations)
-        raise fail(
-            f"--fail-station {', '.join(unknown)}: the plan has no such station; "
-            f"its stations: {ids}"
-        )
-    if in_process is not None:
-        missing = missing_capability(p.name, steps, Capabilities.of(controller_params(in_process)))
-        if missing is not None:
-            raise fail(missing)
-    if robot is not None and any(step.kind == "check" for step in steps):
-        raise fail(
-            f"{path} has landmark checks, and the robot protocol has no landmark sightings "
-            "yet: run it with the simulated robot, or a plan without checks"
-        )
-
-
-def _refuse_in_keep_out(p: Plan, checkpoint: Checkpoint | None) -> None:
-    """Never start or resume with the vehicle's footprint in a keep-out zone."""
-    pose = checkpoint.estimated if checkpoint is not None else p.start.pose
-    zone = keep_out_at(p, pose)
-    if zone is not None:
-        raise fail(
-            f"the vehicle stands in keep-out zone '{zone.name}' (its footprint at "
-            f"({pose.x_m:.2f}, {pose.y_m:.2f})): move it out under hand control, set its "
-            "pose, then resume; nothing moved",
-            ExitCode.FAILED,
-        )
-
-
-def _check_instruments(vehicle: str, total_station: str | None, robot: str | None) -> None:
-    """The instruments' addresses against the vehicle, before anything is opened."""
-    if total_station not in (None, "sim"):
-        try:
-            parse_instrument_address(total_station)
-        except ValueError as exc:
-            raise fail(f"--total-station: {exc} (or 'sim' for the simulated one)") from None
-    if total_station not in (None, "sim") and vehicle == "sim":
-        raise fail(
-            f"--total-station {total_station} needs a vehicle over TCP (trackpilot vehicle "
-            "serve): the simulated vehicle in this process runs on its own clock, which an "
-            "instrument cannot follow (use --total-station sim with it)"
-        )
-    if robot is not None and not robot.startswith("tcp://"):
-        raise fail(f"--robot must be tcp://HOST:PORT, not {robot!r}")
-
-
-def _open_instruments(
-    link: VehicleLink,
-    plan: Plan,
-    meta: RunMeta,
-    checkpoint: Checkpoint | None,
-    robot_secret_file: Path | None,
-) -> tuple[InstrumentRig | None, TcpRobot | None]:
-    """The run's total station and robot (its own or, on resume, the run's); the link
-    is closed when either cannot be opened."""
-    rig = robot = None
-    try:
-        if meta.instrument is not None and not link.capabilities.fuses:
-            raise fail(
-                "the vehicle's controller does not fuse fixes (the paper's): serve it with "
-                "the improved controller to use a total station"
-            )
-        if meta.instrument is not None:
-            at = checkpoint.estimated if checkpoint is not None else plan.start.pose
-            setup = Path(meta.instrument_setup) if meta.instrument_setup else None
-            rig = open_instrument(meta.instrument, setup, link, (at.x_m, at.y_m))
-        if meta.robot is not None:
-            robot = open_robot(meta.robot, robot_secret_file)
-    except BaseException:
-        if rig is not None:
-            rig.station.close()
-        link.close()
-        raise
-    return rig, robot
-
-
-def _check_options(
-    vehicle: str,
-    controller: str | None,
-    total_station: str | None,
-    calibration: Path | None,
-    view: bool,
-) -> None:
-    """Options that cannot go together, refused before anything is opened."""
-    if controller is not None and controller not in CONTROLLERS:
-        raise fail(f"--controller must be 'paper' or 'improved', not {controller!r}")
-    if controller is not None and vehicle != "sim":
-        raise fail(
-            "--controller chooses the simulated vehicle's controller core; a vehicle over "
-            "TCP runs its own (trackpilot vehicle serve)"
-        )
-    if total_station == "sim" and vehicle != "sim":
-        raise fail(
-            "--total-station sim simulates a total station for the in-process vehicle; for a "
-            "vehicle over TCP give the instrument's address (geocom://HOST:PORT)"
-        )
-    if total_station is not None and controller == "paper":
-        raise fail(
-            "--total-station needs --controller improved: the paper's controller has no "
-            "filter to fuse the fixes with"
-        )
-    if calibration is not None and vehicle != "sim":
-        raise fail(
-            "--calibration is for the in-process simulated vehicle; a vehicle over TCP "
-            "takes its calibration on its own side (trackpilot vehicle serve --calibration)"
-        )
-    if view and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
-        raise fail(
-            "--view needs a display; use --serve (and connect a viewer), or replay "
-            "the recording afterwards with trackpilot replay"
-        )
-
-
-def _open_run_dir(
-    resume: Path | None, out_dir: Path | None, plan: Plan, meta: RunMeta, steps: int
-) -> tuple[RunDir, RunMeta, Checkpoint | None]:
-    try:
-        if resume is not None:
-            return resume_run(
-                resume,
-                meta.plan_hash,
-                steps,
-                seed=meta.seed,
-                check=lambda checkpoint: restore_results(checkpoint, plan),
-            )
-        return start_run(out_dir, plan.name, meta), meta, None
-    except DiskFullError as exc:
-        say(f"error: {exc}")
-        raise typer.Exit(ExitCode.DISK_FULL) from None
-    except RunDirError as exc:
-        raise fail(str(exc)) from None
-
-
-def _open_link(
-    vehicle: str,
-    plan: Plan,
-    meta: RunMeta,
-    checkpoint: Checkpoint | None,
-    realtime: bool,
-    secret_file: Path | None,
-) -> VehicleLink:
-    try:
-        return open_vehicle(
-            vehicle,
-            plan,
-            checkpoint=checkpoint,
-            meta=meta,
-            realtime=realtime,
-            secret_file=secret_file,
-        )
-    except VehicleOpenError as exc:
-        raise fail(str(exc), ExitCode.LINK_LOST if exc.unreachable else ExitCode.USAGE) from None
-
-
-def _carry_out(mission: MissionRun, progress: _Progress | None) -> MissionReport:
-    """The mission with Ctrl-C as a controlled stop (twice: abort at once)."""
+@contextmanager
+def _stop_on_signals(hooks: RunHooks) -> Iterator[None]:
+    """Ctrl-C or SIGTERM as a controlled stop; twice: abort at once (KeyboardInterrupt)."""
     stop_requested = [False]
-
-    closing = threading.Event()
+    hooks.should_stop = lambda: stop_requested[0]
 
     def on_sigint(signum: int, _frame: object) -> None:
-        if stop_requested[0] and closing.is_set():
+        if stop_requested[0] and hooks.closing.is_set():
             say("finishing the run's files first (the odometry, the report, the recording)")
             return
         if stop_requested[0]:
@@ -474,64 +234,36 @@ def _carry_out(mission: MissionRun, progress: _Progress | None) -> MissionReport
             "(Ctrl-C again to abort at once)"
         )
 
-    def on_serving(address: str) -> None:
-        say(f"live recording served on loopback: connect a viewer with `rerun --connect {address}`")
-
     previous = signal.signal(signal.SIGINT, on_sigint)
     previous_term = signal.signal(signal.SIGTERM, on_sigint)
     try:
-        return carry_out(
-            mission,
-            should_stop=lambda: stop_requested[0],
-            progress=progress.update if progress is not None else None,
-            on_serving=on_serving,
-            closing=closing,
-            on_recording_failed=lambda why: say(f"warning: {why}; the mission goes on"),
-        )
-    except KeyboardInterrupt:
-        if progress is not None:
-            progress.close()
-        _aborted(mission)
-        raise typer.Exit(ExitCode.INTERRUPTED) from None
+        yield
     finally:
         signal.signal(signal.SIGINT, previous)
         signal.signal(signal.SIGTERM, previous_term)
-        if progress is not None:
-            progress.close()
-
-
-def _aborted(mission: MissionRun) -> None:
-    """After a second Ctrl-C: where the run stands on disk, and how to go on."""
-    try:
-        checkpoint = mission.run_dir.read_checkpoint() or mission.checkpoint
-    except (OSError, ValueError, KeyError, TypeError):
-        checkpoint = mission.checkpoint
-    index = 0 if checkpoint is None else checkpoint.next_step
-    what = mission.steps[index].describe() if index < len(mission.steps) else "the end"
-    say(
-        f"error: mission aborted by a second Ctrl-C; the run stands at step {index} "
-        f"({what}), its files are closed; the vehicle was told to stop (over TCP the "
-        f"vehicle stops when the link closes). Resume with --resume {mission.run_dir.path}"
-    )
 
 
 class _Progress:
     """One line on stderr: the step, stations done, the estimated pose, time left."""
 
-    def __init__(self, steps: list[Step], stations: int) -> None:
-        self._steps = steps
-        self._stations = stations
+    def __init__(self) -> None:
         self._last = 0.0
+        self._steps = self._stations = 0
         self._live = err.is_terminal
 
+    def prepared(self, steps: int, stations: int) -> None:
+        self._steps, self._stations = steps, stations
+
     def update(self, step: Step, status: LinkStatus, results: dict[str, StationResult]) -> None:
+        from vehicle.pose import wrap_angle
+
         now = time.monotonic()
         if now - self._last < 0.2:
             return
         self._last = now
         done = sum(1 for r in results.values() if r.work == "done")
         line = (
-            f"step {step.index}/{len(self._steps) - 1} {step.describe():<28} "
+            f"step {step.index}/{self._steps - 1} {step.describe():<28} "
             f"stations {done}/{self._stations}  est ({status.x_m:7.3f}, {status.y_m:7.3f}, "
             f"{math.degrees(wrap_angle(status.heading_rad)):6.1f}°)  t {status.time_s:7.1f} s"
         )
@@ -544,6 +276,9 @@ class _Progress:
 
 
 def _print_report(report: MissionReport, as_json: bool) -> None:
+    from rich import box
+    from rich.table import Table
+
     if as_json:
         typer.echo(json.dumps(report.to_json()))
         return

@@ -5,31 +5,15 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import numpy as np
+if TYPE_CHECKING:
+    from mission.files.odometry_log import LapLogs
+    from vehicle.sim.experiments import ExperimentSummary, UmbmarkResult
 import typer
-from rich import box
-from rich.console import Console
-from rich.table import Table
 
 from mission.cli.common import err as _err
 from mission.cli.common import fail
-from mission.files.odometry_log import LapLogs, SurveyParams
-from vehicle import Controller, LegsDown, LegsUp, Line, Pose, Turn
-from vehicle.commands import Command
-from vehicle.sim import IdealVehicle, ideal_params, run_commands
-from vehicle.sim.experiments import (
-    PAPER_RESULTS,
-    ExperimentSummary,
-    UmbmarkResult,
-    child_seed,
-    paper_table,
-    umbmark,
-)
-from vehicle.sim.model import PhysicalVehicle
-from vehicle.sim.profile import paper_profile
-from vehicle.status import EventKind
 
 app = typer.Typer(help="Run the controller core against a simulated vehicle.", no_args_is_help=True)
 
@@ -39,7 +23,10 @@ def _check_positive(value: int, name: str) -> None:
         raise fail(f"{name} must be at least 1, got {value}")
 
 
-@app.command("demo")
+@app.command(
+    "demo",
+    short_help="Drive the paper's Fig. 3 move (1.5 m straight, 90° left) and a station, closed loop.",
+)
 def demo(
     plant: Annotated[
         str, typer.Option(help="Simulated vehicle: 'paper' (realistic) or 'ideal' (no errors).")
@@ -48,6 +35,18 @@ def demo(
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Drive the paper's Fig. 3 move (1.5 m straight, 90° left) and a station, closed loop."""
+    import numpy as np
+    from rich.console import Console
+    from rich.table import Table
+
+    from vehicle import Controller, LegsDown, LegsUp, Line, Pose, Turn
+    from vehicle.commands import Command
+    from vehicle.sim import IdealVehicle, ideal_params, run_commands
+    from vehicle.sim.experiments import child_seed
+    from vehicle.sim.model import PhysicalVehicle
+    from vehicle.sim.profile import paper_profile
+    from vehicle.status import EventKind
+
     commands: list[Command] = [Line(1.5), Turn(math.pi / 2), LegsDown(), LegsUp(), Line(1.0)]
     if plant == "ideal":
         params = ideal_params()
@@ -104,7 +103,11 @@ def demo(
         raise fail(f"the demo stopped: {result.reason}", 1)
 
 
-@app.command("paper")
+@app.command(
+    "paper",
+    short_help="Reproduce the paper's experiments (line, curve, Fig. 3) with and without slack "
+    "take-up.",
+)
 def paper(
     runs: Annotated[int, typer.Option(help="Runs of each experiment (one unit each).")] = 20,
     seed: Annotated[int, typer.Option(min=0, help="Seed of the per-unit variation and noise.")] = 1,
@@ -135,6 +138,7 @@ def paper(
     """Reproduce the paper's experiments (line, curve, Fig. 3) with and without slack take-up."""
     from mission.cli.common import read_calibration as load_calibration
     from mission.execution.vehicles import controller_params
+    from vehicle.sim.experiments import paper_table
 
     _check_positive(runs, "--runs")
     cal = load_calibration(calibration)
@@ -174,6 +178,12 @@ def paper(
 
 
 def _paper_table(table: list[ExperimentSummary], seed: int, controller: str) -> None:
+    from rich import box
+    from rich.console import Console
+    from rich.table import Table
+
+    from vehicle.sim.experiments import PAPER_RESULTS
+
     out = Table(
         title=f"The paper's experiments, profile 'paper', {controller} controller, seed {seed}",
         box=box.SIMPLE_HEAD,
@@ -266,6 +276,8 @@ def umbmark_command(
     """Borenstein & Feng's UMBmark: five 4 m squares each way; systematic errors and corrections."""
     from mission.cli.common import read_calibration as load_calibration
     from mission.execution.vehicles import CONTROLLERS, controller_params
+    from mission.files.odometry_log import LapLogs, SurveyParams
+    from vehicle.sim.experiments import umbmark
 
     if not (math.isfinite(side) and side > 0):
         raise fail(f"--side must be a positive number of metres, got {side}")
@@ -346,6 +358,9 @@ def _umbmark_json(
 
 
 def _print_umbmark(r: UmbmarkResult, title: str) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
     console = Console()
     table = Table("direction", "return errors (x, y) mm", "centroid mm", title=title)
     for name, errs, cg in (

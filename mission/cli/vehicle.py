@@ -7,25 +7,22 @@ import math
 import signal
 import threading
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import can
+from mission.hosting.io_kind import IoKind
+
+if TYPE_CHECKING:
+    import can
+
+    from mission.hosting.hardware import ServedIO
+    from mission.links.tcp import TcpLink
+    from mission.links.vehicle_link import LinkStatus
+    from vehicle.drivers.canopen import CanopenConfig
 import typer
 
 from mission.cli.common import err as _err
-from mission.cli.common import fail, read_secret, say
+from mission.cli.common import fail, say
 from mission.cli.common import out as _out
-from mission.common.findings import PlanFileError
-from mission.hosting.hardware import IoKind, ServedIO, open_served_io, probe_lines, probe_vehicle
-from mission.hosting.vehicle_config import load_vehicle_config
-from mission.links.tcp import ControlRefused, TcpLink, parse_address
-from mission.links.vehicle_link import LinkStatus
-from vehicle import Controller
-from vehicle.commands import Command, LegsDown, LegsUp, Line, SetPose, Turn
-from vehicle.drivers.canopen import CanopenConfig, ConfigureRefused
-from vehicle.pose import Pose
-from vehicle.runtime import MonotonicClock, Runtime
-from vehicle.server import ServerConfig, VehicleServer, is_loopback
 
 app = typer.Typer(
     help="The vehicle: serve its controller core, and hand controls.", no_args_is_help=True
@@ -68,6 +65,9 @@ CanLogOpt = Annotated[
 
 def _vehicle_config(path: Path | None, io: IoKind) -> CanopenConfig:
     """The ``--config`` file, or exit 2 with every problem at its line."""
+    from mission.common.findings import PlanFileError
+    from mission.hosting.vehicle_config import load_vehicle_config
+
     if path is None:
         raise fail(
             f"--io {io.value} needs --config VEHICLE.yaml (config/canopen-sim.yaml to try it)"
@@ -84,6 +84,8 @@ def _vehicle_config(path: Path | None, io: IoKind) -> CanopenConfig:
 
 
 def _can_log(path: Path | None) -> can.Listener | None:
+    import can
+
     if path is None:
         return None
     try:
@@ -143,7 +145,11 @@ def serve(
 ) -> None:
     """Run the controller core in real time and serve it over TCP (docs/protocol.md)."""
     from mission.cli.common import read_calibration as load_calibration
+    from mission.common.secret import read_secret
     from mission.execution.vehicles import CONTROLLERS, controller_params
+    from vehicle import Controller
+    from vehicle.runtime import MonotonicClock, Runtime
+    from vehicle.server import ServerConfig, VehicleServer, is_loopback
 
     kind = _io_kind(io, sim)
     if controller_name not in CONTROLLERS:
@@ -213,6 +219,9 @@ def _open_io(
     kind: IoKind, cfg: CanopenConfig | None, seed: int, log: can.Listener | None
 ) -> ServedIO:
     """The I/O the runtime drives, configured and active; exit 1 when the devices refuse."""
+    from mission.hosting.hardware import open_served_io
+    from vehicle.drivers.canopen import ConfigureRefused
+
     try:
         return open_served_io(kind, cfg, seed, log)
     except ConfigureRefused as exc:
@@ -234,6 +243,8 @@ def probe_command(
 ) -> None:
     """The commissioning check: nodes, device types, identities, safe state as read back,
     one reading of every signal, and a verdict. Nothing moves."""
+    from mission.hosting.hardware import probe_lines, probe_vehicle
+
     if io not in ("canopen", "canopen-sim"):
         raise fail(f"--io must be 'canopen' or 'canopen-sim', not {io!r}")
     kind = IoKind(io)
@@ -248,6 +259,9 @@ def probe_command(
 def _connect(vehicle: str, secret_file: Path | None, *, control: str | None = None) -> TcpLink:
     """Connect; with ``control``, take control under that name (refused, naming the
     holder, while another client holds it)."""
+    from mission.common.secret import read_secret
+    from mission.links.tcp import ControlRefused, TcpLink, parse_address
+
     try:
         host, port = parse_address(vehicle)
         return TcpLink.connect(host, port, secret=read_secret(secret_file), holder=control)
@@ -332,6 +346,9 @@ def set_pose(
 ) -> None:
     """Tell the vehicle where it stands (from a survey): it re-localises, and a run
     stopped before can be resumed."""
+    from vehicle.commands import SetPose
+    from vehicle.pose import Pose
+
     pose = Pose(x_m, y_m, math.radians(heading_deg))
     link = _connect(vehicle, secret_file, control="trackpilot vehicle set-pose")
     try:
@@ -360,6 +377,8 @@ def move(
     """A manual move, followed to its end: `move line 1.5` (`move line -1` reverses),
     `move turn left`, `move legs-down`. It takes control only while nobody holds it,
     and gives it back after the move."""
+    from vehicle.commands import Command, LegsDown, LegsUp, Line, Turn
+
     command: Command
     try:
         if kind == "line":

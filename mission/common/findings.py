@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from vehicle.errors import ExitCode, TrackpilotError
+
 __all__ = ["Finding", "Mark", "PlanFileError", "Severity"]
 
 Severity = Literal["error", "warning"]
@@ -47,5 +49,7 @@ class Finding:
         }
 
 
-class PlanFileError(Exception):
+class PlanFileError(TrackpilotError):
     """The plan file cannot be read at all (missing, a directory, not UTF-8, too big, empty)."""
+
+    exit_code = ExitCode.USAGE

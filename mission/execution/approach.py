@@ -33,6 +33,7 @@ from typing import Any
 import shapely
 
 from mission.execution.moves import MIN_MOVE_M
+from mission.files.records import Event, Log
 from mission.links.vehicle_link import LinkStatus, Outcome, VehicleLink
 from mission.plan.check import Thing, site_geometry, straight_clearance_m
 from mission.plan.compile import CheckStep, LegsDownStep, LineStep, Step
@@ -100,7 +101,7 @@ class StationApproach:
     link: VehicleLink
     plan: Plan
     params: ApproachParams
-    log: Callable[..., None]
+    log: Log
     recheck: Callable[[], Outcome] | None  # the check before the station, again
     should_stop: Callable[[], bool]
 
@@ -128,11 +129,11 @@ class StationApproach:
             if abs(lateral) > within_m:
                 retrace = retrace_m(self.site, self.plan, status, sign, self.params)
                 if not retrace:
-                    self.log("approach_blocked", station=step.station.id, **_mm(along, lateral))
+                    self.log(Event.APPROACH_BLOCKED, station=step.station.id, **_mm(along, lateral))
                     if abs(along) <= within_m:
                         break  # nothing the vehicle may drive would take it out
             self.log(
-                "approach",
+                Event.APPROACH,
                 station=step.station.id,
                 attempt=attempt,
                 retrace_m=round(retrace, 3),

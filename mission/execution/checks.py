@@ -7,8 +7,9 @@ its own (mission/execution/integrity.py) are the same act, logged the same way.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
+from mission.files.records import Event, Log
 from mission.links.vehicle_link import Outcome, VehicleLink
 from mission.plan.model import Landmark
 from mission.robot.link import RobotLink, SightingFailed
@@ -22,8 +23,8 @@ def landmark_check(
     robot: RobotLink,
     landmarks: Sequence[Landmark],
     what: str,
-    log: Callable[..., None],
-    event: str = "check",
+    log: Log,
+    event: Event = Event.CHECK,
 ) -> Outcome:
     """Sight ``landmarks`` from where the vehicle stands and fuse the measurements;
     ``failed`` (the robot's) when it cannot measure, ``fault`` when the vehicle

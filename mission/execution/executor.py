@@ -22,18 +22,24 @@ ends the run with a collision naming what it touched.
 from __future__ import annotations
 
 import contextlib
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import Enum
-from typing import Any, Literal
+from typing import Any
 
 from mission.execution.approach import ApproachParams, StationApproach, approach_sign
 from mission.execution.checks import landmark_check
 from mission.execution.integrity import IntegrityKeeper, IntegrityParams
 from mission.execution.moves import command_for
 from mission.execution.work import StationWork, robot_holds
-from mission.files.rundir import Checkpoint, RunDir, free_bytes, is_disk_full
+from mission.files.records import (
+    Checkpoint,
+    Event,
+    MissionReport,
+    StationResult,
+    StopCause,
+    restore_results,
+)
+from mission.files.rundir import RunDir, free_bytes, is_disk_full
 from mission.links.vehicle_link import Capabilities, LinkStatus, Outcome, VehicleLink
 from mission.plan.compile import (
     CheckStep,
@@ -49,24 +55,11 @@ from mission.plan.model import Plan
 from mission.robot.link import RobotLink
 from vehicle import LegsUp
 from vehicle.legs import LegPosition
-from vehicle.pose import wrap_angle
 from vehicle.status import State
 
-__all__ = [
-    "Executor",
-    "MissionReport",
-    "StationResult",
-    "StopCause",
-    "Verdict",
-    "missing_capability",
-    "verdict",
-]
+__all__ = ["Executor", "missing_capability"]
 
 DISK_RESERVE_BYTES = 8_000_000  # stop at a step boundary with less free: room to checkpoint
-
-
-# A station's work: not yet started, done, failed (the robot), or cut off by the operator.
-WorkResult = Literal["pending", "done", "failed", "interrupted"]
 
 
 def missing_capability(plan_name: str, steps: list[Step], capabilities: Capabilities) -> str | None:
@@ -79,240 +72,6 @@ def missing_capability(plan_name: str, steps: list[Step], capabilities: Capabili
             "controller (run --controller improved, or vehicle serve --controller improved)"
         )
     return None
-
-
-class Verdict(Enum):
-    """What is known of a station's placement, from the estimate and its uncertainty."""
-
-    WITHIN = "within"  # the estimated placement plus its 95 % radius is inside tolerance
-    UNVERIFIED = "unverified"  # the uncertainty is too large to tell
-    OUTSIDE = "outside"  # the estimated placement itself is beyond the tolerance
-
-
-def verdict(placement_m: float, uncertainty_m: float | None, tolerance_m: float) -> Verdict:
-    """A station's verdict; without an uncertainty nothing can be verified."""
-    if placement_m > tolerance_m:
-        return Verdict.OUTSIDE
-    if uncertainty_m is None or placement_m + uncertainty_m > tolerance_m:
-        return Verdict.UNVERIFIED
-    return Verdict.WITHIN
-
-
-class StopCause(Enum):
-    """Why a mission stopped before its end: what the operator must see to."""
-
-    VEHICLE = "vehicle"  # an e-stop or a fault of the vehicle: reset it, then resume
-    ROBOT = "robot"  # the robot failed at a station or could not sight a landmark
-    LINK = "link"  # the vehicle stopped answering
-    OPERATOR = "operator"  # Ctrl-C: a controlled stop
-    REFUSED = "refused"  # the vehicle refused a command of the plan
-    DISK_FULL = "disk_full"  # the run's files could not be written: free space, then resume
-    COLLISION = "collision"  # the simulated vehicle's true footprint touched the site
-    INTEGRITY = "integrity"  # the uncertainty no longer fit the room: re-localise, resume
-
-
-@dataclass
-class StationResult:
-    """One station as the report shows it."""
-
-    id: str
-    estimated: tuple[float, float, float] | None = None  # x, y, heading (rad)
-    measured: tuple[float, float, float] | None = None
-    work: WorkResult = "pending"
-    time_s: float = 0.0
-    planned: tuple[float, float] | None = None  # where the plan puts the station
-    uncertainty_m: float | None = None  # the estimate's 95 % radius when measured
-    tolerance_m: float | None = None
-
-    @property
-    def estimated_placement_m(self) -> float | None:
-        """How far the estimate says the vehicle stood from the planned station."""
-        if self.planned is None or self.estimated is None:
-            return None
-        return math.hypot(self.estimated[0] - self.planned[0], self.estimated[1] - self.planned[1])
-
-    @property
-    def verdict(self) -> Verdict | None:
-        """Within, unverified or outside its tolerance; None before it was reached."""
-        placement = self.estimated_placement_m
-        if placement is None or self.tolerance_m is None:
-            return None
-        return verdict(placement, self.uncertainty_m, self.tolerance_m)
-
-    @property
-    def truth_within(self) -> bool | None:
-        """Simulator only: whether the vehicle really stood within the tolerance."""
-        error = self.placement_error_m
-        if error is None or self.tolerance_m is None:
-            return None
-        return error <= self.tolerance_m
-
-    @property
-    def placement_error_m(self) -> float | None:
-        """How far the vehicle really stood from the planned station (simulator only)."""
-        if self.planned is None or self.measured is None:
-            return None
-        return math.hypot(self.measured[0] - self.planned[0], self.measured[1] - self.planned[1])
-
-    @property
-    def error_m(self) -> float | None:
-        if self.estimated is None or self.measured is None:
-            return None
-        return math.hypot(
-            self.estimated[0] - self.measured[0], self.estimated[1] - self.measured[1]
-        )
-
-    @property
-    def heading_error_deg(self) -> float | None:
-        if self.estimated is None or self.measured is None:
-            return None
-        return math.degrees(wrap_angle(self.estimated[2] - self.measured[2]))
-
-    def to_json(self) -> dict[str, Any]:
-        def pose(p: tuple[float, float, float] | None) -> dict[str, float] | None:
-            if p is None:
-                return None
-            return {
-                "x_m": round(p[0], 4),
-                "y_m": round(p[1], 4),
-                "heading_deg": round(math.degrees(p[2]), 3),
-            }
-
-        error = self.error_m
-        heading = self.heading_error_deg
-        return {
-            "id": self.id,
-            "estimated": pose(self.estimated),
-            "measured": pose(self.measured),
-            "error_m": None if error is None else round(error, 4),
-            "heading_error_deg": None if heading is None else round(heading, 3),
-            "work": self.work,
-            "time_s": round(self.time_s, 1),
-            "planned": None
-            if self.planned is None
-            else {"x_m": round(self.planned[0], 4), "y_m": round(self.planned[1], 4)},
-            "placement_error_m": None
-            if self.placement_error_m is None
-            else round(self.placement_error_m, 4),
-            "estimated_placement_m": None
-            if self.estimated_placement_m is None
-            else round(self.estimated_placement_m, 4),
-            "uncertainty_m": None if self.uncertainty_m is None else round(self.uncertainty_m, 4),
-            "tolerance_m": self.tolerance_m,
-            "verdict": None if self.verdict is None else self.verdict.value,
-            "truth_within": self.truth_within,
-        }
-
-    @staticmethod
-    def from_json(data: dict[str, Any]) -> StationResult:
-        """A result as the checkpoint keeps it; ValueError saying what is wrong."""
-
-        def number(value: object, what: str) -> float:
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ValueError(f"{what} must be a number, not {value!r}")
-            if not math.isfinite(value):
-                raise ValueError(f"{what} must be finite")
-            return float(value)
-
-        def pose(p: object, what: str) -> tuple[float, float, float] | None:
-            if p is None:
-                return None
-            if not isinstance(p, dict):
-                raise ValueError(f"{what} must be an object with x_m, y_m, heading_deg")
-            return (
-                number(p.get("x_m"), f"{what}.x_m"),
-                number(p.get("y_m"), f"{what}.y_m"),
-                math.radians(number(p.get("heading_deg"), f"{what}.heading_deg")),
-            )
-
-        def optional(value: object, what: str) -> float | None:
-            return None if value is None else number(value, what)
-
-        said = data.get("work")
-        said = "pending" if said == "skipped" else said  # older run files' word for it
-        works: dict[object, WorkResult] = {
-            "pending": "pending",
-            "done": "done",
-            "failed": "failed",
-            "interrupted": "interrupted",
-        }
-        if said not in works:
-            raise ValueError(f"work must be pending, done, failed or interrupted, not {said!r}")
-        work = works[said]
-        sid = data.get("id")
-        if not isinstance(sid, str):
-            raise ValueError(f"id must be a station id, not {sid!r}")
-        at = data.get("planned")
-        if at is not None and not isinstance(at, dict):
-            raise ValueError("planned must be an object with x_m, y_m")
-        planned = (
-            None
-            if at is None
-            else (number(at.get("x_m"), "planned.x_m"), number(at.get("y_m"), "planned.y_m"))
-        )
-        return StationResult(
-            sid,
-            pose(data.get("estimated"), "estimated"),
-            pose(data.get("measured"), "measured"),
-            work,
-            number(data.get("time_s", 0.0), "time_s"),
-            planned,
-            optional(data.get("uncertainty_m"), "uncertainty_m"),
-            optional(data.get("tolerance_m"), "tolerance_m"),
-        )
-
-
-def restore_results(checkpoint: Checkpoint, plan: Plan) -> dict[str, StationResult]:
-    """The station results a checkpoint holds; ValueError naming the station and what
-    is wrong with it (an edited or damaged checkpoint is not trusted)."""
-    known = {s.id for s in plan.stations}
-    results = {}
-    for sid, data in checkpoint.stations.items():
-        if sid not in known:
-            raise ValueError(f"station {sid!r} is not in the plan")
-        try:
-            results[sid] = StationResult.from_json(data)
-        except ValueError as exc:
-            raise ValueError(f"station {sid}: {exc}") from None
-        if results[sid].id != sid:
-            raise ValueError(f"station {sid}: its result names {results[sid].id!r}")
-    return results
-
-
-@dataclass
-class MissionReport:
-    """How the mission went."""
-
-    plan: str
-    completed: bool
-    stations: list[StationResult]
-    duration_s: float
-    run_dir: str
-    cause: StopCause | None = None  # None: completed
-    reason: str = ""
-    next_step: int = 0
-    tolerance_m: float = 0.0
-    # Run files that could not be written (a full disk), each with the reason.
-    unwritten: list[str] = field(default_factory=list)
-
-    @property
-    def unsettled(self) -> list[StationResult]:
-        """The stations that are not known to be done within tolerance: failed, or
-        with a verdict other than ``within``."""
-        return [s for s in self.stations if s.work != "done" or s.verdict is not Verdict.WITHIN]
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "plan": self.plan,
-            "completed": self.completed,
-            "all_within": self.completed and not self.unsettled,
-            "cause": None if self.cause is None else self.cause.value,
-            "stations": [s.to_json() for s in self.stations],
-            "duration_s": round(self.duration_s, 1),
-            "run_dir": self.run_dir,
-            "reason": self.reason,
-            "unwritten": self.unwritten,
-        }
 
 
 def contact_of(outcome: Outcome, link: VehicleLink) -> str | None:
@@ -391,7 +150,7 @@ class Executor:
     alarm: Callable[[], str | None] | None = None
     _at: int = field(default=0, init=False, repr=False)  # the step under way
 
-    def _log(self, event: str, **data: Any) -> None:
+    def _log(self, event: Event, **data: Any) -> None:
         record = {"t": round(self.link.status().time_s, 3), "event": event, **data}
         self.run.log(record)
         if self.on_record is not None:
@@ -435,12 +194,12 @@ class Executor:
             refused = vehicle_refusal(self.link, self.steps, checkpoint)
         if refused is not None:
             # Nothing moved, and the checkpoint stays as it was for a later resume.
-            self._log("mission_refused", step=start_index, reason=refused)
+            self._log(Event.MISSION_REFUSED, step=start_index, reason=refused)
             return self._report(results, started_s, False, StopCause.REFUSED, refused, start_index)
         self._at = start_index
         try:
             self._log(
-                "mission_start" if checkpoint is None else "mission_resume",
+                Event.MISSION_START if checkpoint is None else Event.MISSION_RESUME,
                 plan=self.plan.name,
                 step=start_index,
             )
@@ -485,10 +244,10 @@ class Executor:
                     f"only {free / 1e6:.1f} MB are left on the disk (the run keeps "
                     f"{DISK_RESERVE_BYTES / 1e6:.0f} MB in hand)",
                 )
-            self._log("step_start", step=index, kind=step.kind, what=step.describe())
+            self._log(Event.STEP_START, step=index, kind=step.kind, what=step.describe())
             resumed = index == start_index and checkpoint is not None
             outcome = self._carry_out(step, results, resumed=resumed)
-            self._log("step_end", step=index, outcome=outcome.kind, detail=outcome.detail)
+            self._log(Event.STEP_END, step=index, outcome=outcome.kind, detail=outcome.detail)
             if outcome.kind == "stopped":
                 # Ctrl-C mid-move: the vehicle ramped to a stop; resume finishes the step.
                 return self._interrupted(
@@ -504,7 +263,7 @@ class Executor:
             index += 1
             self._checkpoint(index, results, started_s)
         report = self._report(results, started_s, True, None, "", index)
-        self._log("mission_end", completed=True)
+        self._log(Event.MISSION_END, completed=True)
         return report
 
     def _disk_full(
@@ -522,7 +281,7 @@ class Executor:
             f"{self.run.path}, then resume with --resume {self.run.path}"
         )
         with contextlib.suppress(OSError):
-            self._log("mission_stopped", step=index, outcome="disk_full", reason=reason)
+            self._log(Event.MISSION_STOPPED, step=index, outcome="disk_full", reason=reason)
         return self._report(results, started_s, False, StopCause.DISK_FULL, reason, index)
 
     def _interrupted(
@@ -531,7 +290,7 @@ class Executor:
         """Ctrl-C: checkpoint at step ``index`` (resume carries it out) and report."""
         self._checkpoint(index, results, started_s)
         reason = f"interrupted {why}; resume with --resume {self.run.path}"
-        self._log("mission_stopped", step=index, outcome="interrupted", reason=reason)
+        self._log(Event.MISSION_STOPPED, step=index, outcome="interrupted", reason=reason)
         return self._report(results, started_s, False, StopCause.OPERATOR, reason, index)
 
     # --- steps ---------------------------------------------------------------
@@ -588,7 +347,7 @@ class Executor:
     def _reread_legs(self, index: int) -> Outcome | None:
         """On resume, read the legs before anything moves; raise them if a move is next."""
         status = self.link.status()
-        self._log("legs_reread", legs=status.legs.value, state=status.state.value)
+        self._log(Event.LEGS_REREAD, legs=status.legs.value, state=status.state.value)
         if status.state in (State.ESTOPPED, State.FAULT):
             return Outcome(
                 "estop" if status.state is State.ESTOPPED else "fault",
@@ -598,7 +357,7 @@ class Executor:
         next_kind = self.steps[index].kind if index < len(self.steps) else None
         if status.legs is not LegPosition.UP and next_kind in ("line", "turn", "set_pose"):
             outcome = self.link.execute(LegsUp())
-            self._log("legs_raised_on_resume", outcome=outcome.kind)
+            self._log(Event.LEGS_RAISED_ON_RESUME, outcome=outcome.kind)
             return None if outcome.kind == "done" else outcome
         return None
 
@@ -675,7 +434,7 @@ class Executor:
             f"{outcome.kind} at step {index} ({what}): {outcome.detail}; {advice} with "
             f"--resume {self.run.path}"
         )
-        self._log("mission_stopped", step=index, outcome=outcome.kind, reason=reason)
+        self._log(Event.MISSION_STOPPED, step=index, outcome=outcome.kind, reason=reason)
         return self._report(results, started_s, False, cause, reason, index)
 
     def _collided(
@@ -688,8 +447,8 @@ class Executor:
     ) -> MissionReport:
         """The vehicle's bumper stopped it against the site: the run ends there."""
         reason = collision_reason(contact, index, what, self.link.status())
-        self._log("collision", step=index, contact=contact)
-        self._log("mission_stopped", step=index, outcome="collision", reason=reason)
+        self._log(Event.COLLISION, step=index, contact=contact)
+        self._log(Event.MISSION_STOPPED, step=index, outcome="collision", reason=reason)
         return self._report(results, started_s, False, StopCause.COLLISION, reason, index)
 
     def _report(

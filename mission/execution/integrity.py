@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 from mission.execution.checks import landmark_check
 from mission.execution.moves import command_for
+from mission.files.records import Event, Log
 from mission.links.vehicle_link import LinkStatus, Outcome, VehicleLink
 from mission.plan.check import site_geometry, straight_clearance_m
 from mission.plan.compile import LineStep, TurnStep
@@ -151,7 +152,7 @@ class IntegrityKeeper:
     robot: RobotLink
     plan: Plan
     params: IntegrityParams
-    log: Callable[..., None]
+    log: Log
     should_stop: Callable[[], bool]
 
     def __post_init__(self) -> None:
@@ -204,7 +205,7 @@ class IntegrityKeeper:
                 if outcome.kind != "stopped" or not watch.tripped() or self.should_stop():
                     return outcome
             now = self.link.status()
-            self.log("integrity_lost", step=step.index, reason=watch.reason)
+            self.log(Event.INTEGRITY_LOST, step=step.index, reason=watch.reason)
             short = checked_at is not None and (
                 math.hypot(now.x_m - checked_at.x_m, now.y_m - checked_at.y_m)
                 < self.params.travel_per_check_m
@@ -235,7 +236,8 @@ class IntegrityKeeper:
         if not chosen:
             return "no landmark of the plan is in the robot's sight here"
         what = f"the check for integrity ({', '.join(lm.id for lm in chosen)})"
-        outcome = landmark_check(self.link, self.robot, chosen, what, self.log, "integrity_check")
+        event = Event.INTEGRITY_CHECK
+        outcome = landmark_check(self.link, self.robot, chosen, what, self.log, event)
         if outcome.kind != "done":
             return outcome.detail
         after = self.link.status()

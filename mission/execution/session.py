@@ -13,9 +13,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-from mission.execution.executor import Executor, MissionReport, StationResult
+from mission.execution.executor import Executor
 from mission.files.odometry_log import OdometryLog, SurveyParams
-from mission.files.rundir import Checkpoint, RecordingError, RunDir, RunMeta, is_disk_full
+from mission.files.records import Checkpoint, Event, MissionReport, RunMeta, StationResult
+from mission.files.rundir import RecordingError, RunDir, is_disk_full
 from mission.instruments.feed import FixFeed, InstrumentRig
 from mission.links.vehicle_link import InProcessLink, LinkStatus, VehicleLink
 from mission.plan import CheckResult
@@ -25,10 +26,9 @@ from mission.robot.link import RobotLink, SimulatedRobot
 from vehicle.sim.experiments import run_rng
 
 if TYPE_CHECKING:
-    from mission.analysis.predict import CalibratedUnit
     from mission.files.recording import Recorder
 
-__all__ = ["MissionRun", "carry_out"]
+__all__ = ["MissionRun", "Progress", "carry_out"]
 
 Progress = Callable[[Step, LinkStatus, dict[str, StationResult]], None]
 
@@ -47,8 +47,8 @@ class MissionRun:
     record: bool = True
     view: bool = False
     serve: bool = False
-    predict_runs: int = 0  # predicted ellipses drawn into the recording (0: none)
-    calibrated_unit: CalibratedUnit | None = None
+    # Each station's predicted 95 % error ellipse, drawn into the recording (None: none).
+    predicted: dict[str, tuple[float, float, float, float, float]] | None = None
     skip_failed: bool = False
     fail_stations: frozenset[str] = field(default_factory=frozenset)
     instrument: InstrumentRig | None = None  # a total station set up for the run
@@ -134,7 +134,7 @@ def _feed(run: MissionRun, executor: Executor) -> FixFeed | None:
     if rig is None:
         return None
     link = run.link
-    executor.log("ts_setup", **rig.report.to_json())
+    executor.log(Event.TS_SETUP, **rig.report.to_json())
     feed = FixFeed(
         rig.station,
         link,
@@ -163,13 +163,8 @@ def _recorder(run: MissionRun, on_serving: Callable[[str], None] | None) -> Reco
     )
     if address is not None and on_serving is not None:
         on_serving(address)
-    if run.predict_runs:
-        from mission.analysis.predict import predict_plan
-
-        stations = predict_plan(
-            run.plan, run.checked, runs=run.predict_runs, unit=run.calibrated_unit
-        ).stations
-        recorder.log_prediction({s.id: s.ellipse() for s in stations})
+    if run.predicted:
+        recorder.log_prediction(run.predicted)
     return recorder
 
 

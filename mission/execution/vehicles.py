@@ -10,16 +10,16 @@ from __future__ import annotations
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING
 
-from mission.files.rundir import Checkpoint, RunMeta
+from mission.files.records import Checkpoint, RunMeta
 from mission.links.vehicle_link import InProcessLink, VehicleIdentity, VehicleLink
 from mission.plan.check import site_geometry
 from mission.plan.model import Plan
 from vehicle import Controller, SetPose
-from vehicle.calibration import VehicleCalibration, apply_calibration, calibration_sigma
+from vehicle.calibration import VehicleCalibration, apply_calibration
+from vehicle.errors import ExitCode, TrackpilotError
 from vehicle.legs import LegPosition
-from vehicle.params import ControllerParams, improved_params
+from vehicle.params import CONTROLLERS, ControllerParams, improved_params
 from vehicle.pose import Pose
 from vehicle.sim.contact import SiteSolids, Solid
 from vehicle.sim.experiments import run_rng, seeded_unit
@@ -27,14 +27,10 @@ from vehicle.sim.model import PhysicalVehicle
 from vehicle.sim.profile import VehicleProfile
 from vehicle.sim.total_station import TotalStation, TotalStationParams
 
-if TYPE_CHECKING:
-    from mission.analysis.predict import CalibratedUnit
-
 __all__ = [
     "CONTROLLERS",
     "VehicleOpenError",
     "controller_params",
-    "load_calibrated_unit",
     "load_calibration",
     "open_simulated",
     "open_vehicle",
@@ -42,14 +38,14 @@ __all__ = [
     "site_solids",
 ]
 
-CONTROLLERS = ("paper", "improved")
 
-
-class VehicleOpenError(Exception):
+class VehicleOpenError(TrackpilotError):
     """The vehicle cannot be opened; ``unreachable`` when it did not answer at all."""
 
+    exit_code = ExitCode.USAGE
+
     def __init__(self, message: str, *, unreachable: bool = False) -> None:
-        super().__init__(message)
+        super().__init__(message, exit_code=ExitCode.LINK_LOST if unreachable else None)
         self.unreachable = unreachable
 
 
@@ -65,16 +61,6 @@ def controller_params(name: str, calibration: VehicleCalibration | None = None) 
 def load_calibration(path: Path | None) -> VehicleCalibration | None:
     """A ``--calibration`` file (CalibrationError saying what is wrong), or None."""
     return None if path is None else VehicleCalibration.load(path)
-
-
-def load_calibrated_unit(path: Path | None) -> CalibratedUnit | None:
-    """A ``--calibration`` file with its fit's 1σ, for a prediction of that unit."""
-    from mission.analysis.predict import CalibratedUnit
-
-    calibration = load_calibration(path)
-    if calibration is None or path is None:
-        return None
-    return CalibratedUnit(calibration, calibration_sigma(path))
 
 
 def site_solids(plan: Plan) -> SiteSolids:

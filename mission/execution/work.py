@@ -13,33 +13,17 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from mission.links.vehicle_link import LinkStatus, Outcome, VehicleLink
+from mission.files.records import Event, Log, StationResult
+from mission.links.vehicle_link import LinkStatus, Outcome, VehicleLink, at_rest
 from mission.robot.link import RobotLink, WorkOrder
-from vehicle.legs import LegPosition
 from vehicle.status import State
 
 if TYPE_CHECKING:
-    from mission.execution.executor import StationResult
     from mission.plan.model import StationItem as Station
 
-__all__ = ["STOW_WAIT_S", "StationWork", "at_rest", "robot_holds", "tracks_still"]
+__all__ = ["STOW_WAIT_S", "StationWork", "robot_holds"]
 
 STOW_WAIT_S = 60.0  # vehicle seconds to wait for the arm to be reported stowed
-Log = Callable[..., None]
-
-
-def tracks_still(status: LinkStatus) -> bool:
-    """The vehicle idle and both tracks at zero speed."""
-    return (
-        status.state is State.IDLE
-        and status.left_speed_mps == 0.0
-        and status.right_speed_mps == 0.0
-    )
-
-
-def at_rest(status: LinkStatus) -> bool:
-    """Legs confirmed down and the tracks still: the robot may work."""
-    return status.legs is LegPosition.DOWN and tracks_still(status)
 
 
 def robot_holds(
@@ -54,10 +38,10 @@ def robot_holds(
         stowed = robot.stowed(status)
         if stowed:
             if logged:
-                log("robot_stowed")
+                log(Event.ROBOT_STOWED)
             return None
         if stowed is None:
-            log("robot_silent", reason=robot.reason or "no answer")
+            log(Event.ROBOT_SILENT, reason=robot.reason or "no answer")
             return Outcome(
                 "failed",
                 "the robot does not answer, so its arm is not known to be stowed: the vehicle "
@@ -66,7 +50,7 @@ def robot_holds(
                 robot=True,
             )
         if not logged:
-            log("robot_not_stowed")
+            log(Event.ROBOT_NOT_STOWED)
             logged = True
         if status.time_s - waited_from > STOW_WAIT_S:
             return Outcome(
@@ -105,7 +89,7 @@ class StationWork:
             )
         if self.robot.finished(station.id):
             # Resumed after a kill during work that the robot had in fact completed.
-            self.log("work_already_done", station=station.id)
+            self.log(Event.WORK_ALREADY_DONE, station=station.id)
             result.work = "done"
             self.measure(status)
             return Outcome("done", "already done", status)
@@ -120,7 +104,7 @@ class StationWork:
             None if cov is None else cov.radius95_m,
         )
         self.robot.start(order, status)
-        self.log("work_start", station=station.id, work=station.work)
+        self.log(Event.WORK_START, station=station.id, work=station.work)
         self.measure(status)
         return self._follow(station, result, status.time_s)
 
@@ -131,7 +115,7 @@ class StationWork:
             if state == "done":
                 result.work = "done"
                 result.time_s = status.time_s - started
-                self.log("work_done", station=station.id)
+                self.log(Event.WORK_DONE, station=station.id)
                 return Outcome("done", "work done", status)
             if state == "failed" or status.time_s - started > self.timeout_s:
                 why = (
@@ -156,7 +140,7 @@ class StationWork:
                 )
 
     def _failed(self, station: Station, result: StationResult, why: str, took_s: float) -> Outcome:
-        self.log("work_failed", station=station.id, reason=why)
+        self.log(Event.WORK_FAILED, station=station.id, reason=why)
         result.time_s = took_s
         result.work = "failed"
         status = self.link.status()

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from vehicle.commands import Command, Turn
+from vehicle.errors import ExitCode, TrackpilotError
 from vehicle.io import Outputs, Readings
 from vehicle.params import ControllerParams
 from vehicle.pose import Pose
@@ -161,8 +162,10 @@ class OdometryRun:
     meta: dict[str, float]
 
 
-class LogError(Exception):
+class LogError(TrackpilotError):
     """A run directory without a usable odometry log; the message says why."""
+
+    exit_code = ExitCode.FAILED
 
 
 def _surveyed(path: Path) -> np.ndarray:

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from vehicle.errors import ExitCode, TrackpilotError
+
 __all__ = [
     "RecordingSummary",
     "ReplayError",
@@ -53,8 +55,10 @@ class TornRecording(UserWarning):
     """A recording whose last frame was torn by a crash: what is whole is read."""
 
 
-class ReplayError(Exception):
+class ReplayError(TrackpilotError):
     """A recording that cannot be read or shown; the message says why and what to do."""
+
+    exit_code = ExitCode.USAGE
 
 
 def recordings_in(target: Path) -> list[Path]:
@@ -328,17 +332,53 @@ def screenshot(files: list[Path], png: Path, at_s: float | None, timeout_s: floa
             # A few frames at the new time, and the viewer's start-up notices (drawn over
             # the top right view for the first seconds) gone.
             time.sleep(max(1.5, started + NOTICES_S - time.monotonic()))
-            try:
-                client.save_screenshot(str(png))
-            except Exception as exc:  # the viewer client's errors are not part of its API
-                raise ReplayError(f"the viewer could not write {png}: {exc}") from None
+            client.save_screenshot(str(png))
             wait_until = time.monotonic() + 30
             while not png.exists() and time.monotonic() < wait_until:
                 time.sleep(0.1)
             if not png.exists():
                 raise ReplayError("the viewer did not write the screenshot")
+        except ReplayError:
+            raise
+        except Exception as exc:  # the viewer client's errors are not part of its API
+            # However far the viewer got (it may answer, then fail to render), what the
+            # user needs is the same: why, and the package when the driver is missing.
+            raise _viewer_failed(proc, f"the viewer could not render {png}", exc) from None
         finally:
             _stop_group(proc)
+
+
+def vulkan_drivers() -> list[Path]:
+    """The Vulkan drivers the loader will find (their ICD files): none, and nothing can
+    render. As the loader does, a driver list in the environment replaces the folders."""
+    given = os.environ.get("VK_DRIVER_FILES") or os.environ.get("VK_ICD_FILENAMES")
+    if given:
+        return sorted(Path(f) for f in given.split(os.pathsep) if Path(f).is_file())
+    folders = ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d")
+    return sorted(icd for folder in folders for icd in Path(folder).glob("*.json"))
+
+
+VULKAN_HINT = (
+    "headless rendering needs a Vulkan driver for the CPU "
+    "(Debian/Ubuntu: apt-get install mesa-vulkan-drivers)"
+)
+
+
+def _viewer_failed(proc: subprocess.Popen[bytes], what: str, exc: object) -> ReplayError:
+    """The error for a viewer that stopped answering or rendering: the hint when this
+    machine has no Vulkan driver or the viewer said it could not render."""
+    import time
+
+    deadline = time.monotonic() + 3.0
+    while proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    said = ""
+    if proc.poll() is not None and proc.stderr is not None:
+        said = proc.stderr.read().decode(errors="replace").lower()
+    renders = ("vulkan", "adapter", "render context", "wgpu", "software rasterizer")
+    if not vulkan_drivers() or any(w in said for w in renders):
+        return ReplayError(f"{what}: {VULKAN_HINT}")
+    return ReplayError(f"{what} ({exc})")
 
 
 def _start_headless_viewer() -> tuple[int, subprocess.Popen[bytes]]:
@@ -376,12 +416,7 @@ def _connect_viewer(proc: subprocess.Popen[bytes], port: int, deadline: float) -
                 " | ".join(lines[-2:]),
             )
             renders = ("vulkan", "adapter", "render context", "wgpu", "software rasterizer")
-            hint = (
-                ": headless rendering needs a Vulkan driver for the CPU "
-                "(Debian/Ubuntu: apt-get install mesa-vulkan-drivers)"
-                if any(w in text for w in renders)
-                else ""
-            )
+            hint = f": {VULKAN_HINT}" if any(w in text for w in renders) else ""
             raise ReplayError(f"the headless viewer did not start{hint} ({why})")
         try:
             client = ViewerClient(f"rerun+http://127.0.0.1:{port}/proxy")

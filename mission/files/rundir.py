@@ -11,27 +11,24 @@ import contextlib
 import errno
 import hashlib
 import json
-import math
 import os
 import re
 import shutil
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from vehicle.legs import LegPosition
-from vehicle.pose import Pose, PoseCovariance
+from mission.files.records import Checkpoint, RunMeta
+from vehicle.errors import ExitCode, TrackpilotError
 
 __all__ = [
     "NO_SPACE_ERRNOS",
-    "Checkpoint",
     "DiskFullError",
     "RecordingError",
     "RunDir",
     "RunDirError",
-    "RunMeta",
     "append_record",
     "free_bytes",
     "is_disk_full",
@@ -203,150 +200,22 @@ def _write_json(tmp: Path, data: dict[str, Any], path: Path) -> None:
     os.replace(tmp, path)
 
 
-@dataclass
-class Checkpoint:
-    """Where a run stands after a step (``checkpoint.json``), bound to the plan's hash:
-    the next step, the stations so far, and the vehicle as it was."""
-
-    plan_hash: str
-    plan_name: str
-    next_step: int
-    stations: dict[str, dict[str, Any]]  # each station's report (StationResult.to_json)
-    estimated: Pose
-    truth: Pose | None  # the simulator's, when the vehicle is simulated
-    legs: LegPosition
-    elapsed_s: float = 0.0
-    unit: str = ""  # the vehicle of the run, and the session it was in
-    session: str = ""
-    pose_known: bool = True
-    covariance: PoseCovariance | None = None  # the estimate's
-
-    def to_json(self) -> dict[str, Any]:
-        def xyh(pose: Pose | None) -> list[float] | None:
-            return None if pose is None else [pose.x_m, pose.y_m, pose.heading_rad]
-
-        return {
-            "plan_hash": self.plan_hash,
-            "plan_name": self.plan_name,
-            "next_step": self.next_step,
-            "stations": self.stations,
-            "estimated": xyh(self.estimated),
-            "truth": xyh(self.truth),
-            "legs": self.legs.value,
-            "elapsed_s": self.elapsed_s,
-            "unit": self.unit,
-            "session": self.session,
-            "pose_known": self.pose_known,
-            "covariance": None if self.covariance is None else list(self.covariance),
-        }
-
-    @staticmethod
-    def from_json(data: dict[str, Any]) -> Checkpoint:
-        """Read ``checkpoint.json`` (KeyError, TypeError or ValueError when damaged)."""
-        truth = data.get("truth")
-        cov = data.get("covariance")
-        next_step = data["next_step"]
-        if isinstance(next_step, bool) or not isinstance(next_step, int) or next_step < 0:
-            raise ValueError(f"next_step must be a step number (0 or more), not {next_step!r}")
-        stations = data["stations"]
-        if not isinstance(stations, dict) or not all(
-            isinstance(k, str) and isinstance(v, dict) for k, v in stations.items()
-        ):
-            raise ValueError("stations must map each station id to its result")
-        elapsed = _finite(data.get("elapsed_s", 0.0), "elapsed_s")
-        if elapsed < 0:
-            raise ValueError(f"elapsed_s must not be negative, not {elapsed}")
-        return Checkpoint(
-            plan_hash=str(data["plan_hash"]),
-            plan_name=str(data.get("plan_name", "")),
-            next_step=next_step,
-            stations=dict(stations),
-            estimated=Pose(*_finite_list(data["estimated"], "estimated", 3)),
-            truth=None if not truth else Pose(*_finite_list(truth, "truth", 3)),
-            legs=LegPosition(data.get("legs", "between")),
-            elapsed_s=elapsed,
-            unit=str(data.get("unit", "")),
-            session=str(data.get("session", "")),
-            pose_known=data.get("pose_known") is not False,
-            covariance=None if not cov else PoseCovariance(*_finite_list(cov, "covariance", 4)),
-        )
-
-
-def _finite(value: object, what: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{what} must be a number, not {value!r}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ValueError(f"{what} must be finite, not {value!r}")
-    return number
-
-
-def _finite_list(value: object, what: str, n: int) -> list[float]:
-    if not isinstance(value, list) or len(value) != n:
-        raise ValueError(f"{what} must be a list of {n} numbers")
-    return [_finite(v, what) for v in value]
-
-
-class RunDirError(Exception):
+class RunDirError(TrackpilotError):
     """A run directory that cannot be started or resumed; the message says what to do."""
+
+    exit_code = ExitCode.USAGE
 
 
 class DiskFullError(RunDirError):
     """No room on the disk for the run's files; the message says where."""
 
+    exit_code = ExitCode.DISK_FULL
 
-class RecordingError(Exception):
+
+class RecordingError(TrackpilotError):
     """The run's recording could not be finished; the message says why."""
 
-
-def _text_or_none(value: object) -> str | None:
-    return value if isinstance(value, str) and value else None
-
-
-@dataclass
-class RunMeta:
-    """What a run was started with (``run.json``): a resume runs the same way."""
-
-    plan_file: str
-    plan_hash: str
-    seed: int
-    vehicle: str
-    controller: str = "paper"
-    total_station: bool = False  # the simulated one, in process
-    calibration: dict[str, float] | None = None
-    resumes: int = 0
-    instrument: str | None = None  # a total station's address (geocom://, serial://)
-    instrument_setup: str | None = None  # its set-up file
-    robot: str | None = None  # the robot's address (tcp://), None: the simulated robot
-
-    def to_json(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @staticmethod
-    def from_json(data: dict[str, Any], *, seed: int) -> RunMeta:
-        """Read ``run.json``; what an older file lacks takes the defaults."""
-        return RunMeta(
-            plan_file=str(data.get("plan_file", "")),
-            plan_hash=str(data.get("plan_hash", "")),
-            seed=int(data.get("seed", seed)),
-            vehicle=str(data.get("vehicle", "sim")),
-            controller=str(data.get("controller", "paper")),
-            total_station=bool(data.get("total_station", False)),
-            calibration=data.get("calibration"),
-            resumes=int(data.get("resumes", 0)),
-            instrument=_text_or_none(data.get("instrument")),
-            instrument_setup=_text_or_none(data.get("instrument_setup")),
-            robot=_text_or_none(data.get("robot")),
-        )
-
-    @property
-    def run_key(self) -> str:
-        """The recording's identity: plan, seed and resume."""
-        return f"{self.plan_hash}:{self.seed}:{self.resumes}"
-
-    def numbered(self, stem: str, suffix: str) -> str:
-        """``stem.suffix`` for the first leg of the run, ``stem-N.suffix`` after resume N."""
-        return f"{stem}{suffix}" if self.resumes == 0 else f"{stem}-{self.resumes}{suffix}"
+    exit_code = ExitCode.FAILED
 
 
 def start_run(out: Path | None, plan_name: str, meta: RunMeta) -> RunDir:

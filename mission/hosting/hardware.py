@@ -6,10 +6,10 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from enum import Enum
 
 import can
 
+from mission.hosting.io_kind import IoKind
 from vehicle.drivers.canopen import CanopenConfig, CanopenVehicleIO
 from vehicle.drivers.canopen.probe import ProbeResult, probe
 from vehicle.io import VehicleIO
@@ -20,14 +20,6 @@ from vehicle.sim.experiments import seeded_unit
 from vehicle.sim.model import PhysicalVehicle
 
 __all__ = ["IoKind", "ServedIO", "open_served_io", "probe_lines", "probe_vehicle"]
-
-
-class IoKind(Enum):
-    """What ``vehicle serve`` drives."""
-
-    SIM = "sim"  # the simulated vehicle in this process
-    CANOPEN = "canopen"  # the real vehicle's CANopen bus
-    CANOPEN_SIM = "canopen-sim"  # the CANopen driver against simulated devices
 
 
 @dataclass

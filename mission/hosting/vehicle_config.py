@@ -7,8 +7,6 @@ simulated devices' file and a commented template for a real vehicle.
 
 from __future__ import annotations
 
-import contextlib
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -16,9 +14,9 @@ from typing import TypeVar
 
 import can
 
-from mission.common.findings import Finding, Mark
-from mission.common.yaml_source import Node, NodeScalar, read_text
-from mission.plan.loader import Reader, Tries, parse_located
+from mission.common.findings import Finding
+from mission.common.reader import Keys, Reader, format_version, parse_located
+from mission.common.yaml_source import Node, read_text
 from vehicle.drivers.canopen.config import (
     BusConfig,
     CanopenConfig,
@@ -40,7 +38,6 @@ BITRATES = (10_000, 20_000, 50_000, 125_000, 250_000, 500_000, 800_000, 1_000_00
 DIRECTIONS = {d.value: d for d in CountingDirection}
 COMMS_LOSS = {"pre-operational": CommsLossState.PRE_OPERATIONAL, "stopped": CommsLossState.STOPPED}
 T = TypeVar("T")
-Read = Callable[[Node, str], T]
 
 
 @dataclass
@@ -52,56 +49,13 @@ class ConfigResult:
 
 
 class _Config(Reader):
-    """The plan loader's reader, with the configuration's kinds of value."""
+    """The located reader, with the CANopen configuration's kinds of value."""
 
     def node_id(self, node: Node, what: str) -> int:
         value = self.integer(node, what)
         if not 1 <= value <= 127:
             raise self.error(node.mark, f"{what} must be a CANopen node id, 1 to 127, got {value}")
         return value
-
-    def whole(self, low: int, high: int) -> Read[int]:
-        def read(node: Node, what: str) -> int:
-            value = self.integer(node, what)
-            if not low <= value <= high:
-                raise self.error(node.mark, f"{what} must be {low} to {high}, got {value}")
-            return value
-
-        return read
-
-    def seconds(self, high: float) -> Read[float]:
-        return partial(self._seconds, high=high)
-
-    def _seconds(self, node: Node, what: str, *, high: float) -> float:
-        return self.number(node, what, low=0.0, high=high, low_open=True, unit="s")
-
-    def volts(self, node: Node, what: str) -> float:
-        return self.number(node, what, low=0.0, high=1.0, low_open=True, unit="V")
-
-    def hex32(self, node: Node, what: str) -> int:
-        value = node.value if isinstance(node, NodeScalar) else None
-        number = -1
-        if isinstance(value, str):
-            with contextlib.suppress(ValueError):
-                number = int(value, 0)
-        elif isinstance(value, int) and not isinstance(value, bool):
-            number = value
-        if not 0 <= number <= 0xFFFF_FFFF:
-            raise self.error(
-                node.mark, f"{what} must be a 32-bit number such as 0x000001A2, not {value!r}"
-            )
-        return number
-
-    def choice(self, options: dict[str, T]) -> Read[T]:
-        def read(node: Node, what: str) -> T:
-            text = self.text(node, what)
-            if text not in options:
-                raise self.error(
-                    node.mark, f"{what} must be one of {', '.join(options)}, not {text!r}"
-                )
-            return options[text]
-
-        return read
 
     def interface(self, node: Node, what: str) -> str:
         name = self.text(node, what)
@@ -123,47 +77,8 @@ class _Config(Reader):
         return value
 
 
-class _Keys:
-    """One mapping's keys, each read with the mapping's name in its messages. A value
-    that is wrong is recorded and gives the default, so that every error of the file
-    is found in one pass; :meth:`done` then fails the mapping."""
-
-    def __init__(
-        self,
-        r: _Config,
-        node: Node,
-        what: str,
-        required: tuple[str, ...],
-        optional: tuple[str, ...] = (),
-        *,
-        prefix: str | None = None,
-    ) -> None:
-        """``prefix`` starts each key's name in messages (``what`` unless given)."""
-        self.r = r
-        self.what = what
-        self.prefix = what if prefix is None else prefix
-        self.node = node
-        self.found = r.mapping(node, what, required, optional)
-        self.required = required
-        self.tries = Tries()
-
-    def __call__(self, key: str, read: Read[T], default: T) -> T:
-        if key not in self.found:
-            self.tries.failed |= key in self.required  # reported by mapping()
-            return default
-        name = f"{self.prefix} {key}".lstrip()
-        return self.tries(lambda: read(self.found[key][1], name), default)
-
-    def mark(self, key: str) -> Mark:
-        """Where ``key``'s value is (the mapping itself when it is absent)."""
-        return self.found[key][1].mark if key in self.found else self.node.mark
-
-    def done(self) -> None:
-        self.tries.check()
-
-
 def _identity(r: _Config, node: Node, what: str) -> NodeIdentity:
-    k = _Keys(r, node, what, (), ("vendor-id", "product-code"))
+    k = Keys(r, node, what, (), ("vendor-id", "product-code"))
     identity = NodeIdentity(
         vendor_id=k("vendor-id", r.hex32, None), product_code=k("product-code", r.hex32, None)
     )
@@ -172,7 +87,7 @@ def _identity(r: _Config, node: Node, what: str) -> NodeIdentity:
 
 
 def _bus(r: _Config, node: Node, what: str) -> BusConfig:
-    k = _Keys(r, node, what, ("interface", "channel"), ("bitrate",))
+    k = Keys(r, node, what, ("interface", "channel"), ("bitrate",))
     bus = BusConfig(
         interface=k("interface", r.interface, ""),
         channel=k("channel", partial(r.text, allow_numbers=True), ""),
@@ -183,14 +98,14 @@ def _bus(r: _Config, node: Node, what: str) -> BusConfig:
 
 
 def _host(r: _Config, node: Node, what: str) -> tuple[int, float]:
-    k = _Keys(r, node, what, ("node-id", "heartbeat"))
+    k = Keys(r, node, what, ("node-id", "heartbeat"))
     host = k("node-id", r.node_id, 127), k("heartbeat", r.seconds(5.0), 0.1)
     k.done()
     return host
 
 
 def _encoder(r: _Config, node: Node, what: str) -> EncoderConfig:
-    k = _Keys(r, node, what, ("node-id",), ("tpdo", "direction", "identity"))
+    k = Keys(r, node, what, ("node-id",), ("tpdo", "direction", "identity"))
     encoder = EncoderConfig(
         node_id=k("node-id", r.node_id, 1),
         tpdo=k("tpdo", r.whole(1, 4), 1),
@@ -202,7 +117,7 @@ def _encoder(r: _Config, node: Node, what: str) -> EncoderConfig:
 
 
 def _encoders(r: _Config, node: Node, what: str) -> tuple[int, EncoderConfig, EncoderConfig]:
-    k = _Keys(r, node, "encoders", ("left", "right"), ("counts-per-turn",))
+    k = Keys(r, node, "encoders", ("left", "right"), ("counts-per-turn",))
     counts = k("counts-per-turn", r.whole(16, 1 << 24), 4096)
     # The messages say "left encoder node-id", as an operator would.
     left = k("left", lambda n, _: _encoder(r, n, "left encoder"), EncoderConfig(node_id=2))
@@ -212,7 +127,7 @@ def _encoders(r: _Config, node: Node, what: str) -> tuple[int, EncoderConfig, En
 
 
 def _bits(r: _Config, node: Node, what: str, names: tuple[str, ...]) -> dict[str, int]:
-    k = _Keys(r, node, what, names)
+    k = Keys(r, node, what, names)
     bits = {name: k(name, r.whole(0, 7), i) for i, name in enumerate(names)}
     k.done()
     seen: dict[int, str] = {}
@@ -239,7 +154,7 @@ def _outputs(r: _Config, node: Node, what: str) -> DigitalOutputs:
 
 
 def _valve_channels(r: _Config, node: Node, what: str) -> tuple[int, int]:
-    k = _Keys(r, node, what, ("left", "right"))
+    k = Keys(r, node, what, ("left", "right"))
     channels = k("left", r.whole(1, 2), 1), k("right", r.whole(1, 2), 2)
     k.done()
     if channels[0] == channels[1]:
@@ -252,7 +167,7 @@ def _module(r: _Config, node: Node, what: str) -> tuple[IoModuleConfig, float]:
         "tpdo", "rpdo", "gyro-channel", "valve-channels", "input-volts-per-count",
         "output-volts-per-count", "inputs", "outputs", "comms-loss", "identity",
     )  # fmt: skip
-    k = _Keys(r, node, what, ("node-id", "heartbeat-timeout"), optional)
+    k = Keys(r, node, what, ("node-id", "heartbeat-timeout"), optional)
     d = IoModuleConfig(node_id=1)
     channels = k("valve-channels", partial(_valve_channels, r), (1, 2))
     module = IoModuleConfig(
@@ -276,7 +191,7 @@ def _module(r: _Config, node: Node, what: str) -> tuple[IoModuleConfig, float]:
 
 def _timing(r: _Config, node: Node, what: str) -> TimingConfig:
     keys = ("read-deadline", "sdo-timeout", "node-heartbeat", "node-heartbeat-timeout")
-    k = _Keys(r, node, what, (), keys)
+    k = Keys(r, node, what, (), keys)
     d = TimingConfig()
     timing = TimingConfig(
         # The read waits inside the 50 ms period, leaving the controller its share.
@@ -291,23 +206,8 @@ def _timing(r: _Config, node: Node, what: str) -> TimingConfig:
     return timing
 
 
-def format_version(r: _Config, key: str, reads: int) -> Read[int]:
-    """The reader of a file's format version ``key``: this trackpilot ``reads`` one."""
-
-    def read(node: Node, what: str) -> int:
-        version = r.integer(node, what)
-        if version != reads:
-            raise r.error(
-                node.mark,
-                f"{key} {version} is not a format this trackpilot reads; it reads {key} {reads}",
-            )
-        return version
-
-    return read
-
-
 def _read(r: _Config, root: Node) -> CanopenConfig:
-    k = _Keys(
+    k = Keys(
         r,
         root,
         "the vehicle configuration",
@@ -346,7 +246,7 @@ def _read(r: _Config, root: Node) -> CanopenConfig:
     return config
 
 
-def _cross_checks(r: _Config, k: _Keys, c: CanopenConfig) -> None:
+def _cross_checks(r: _Config, k: Keys, c: CanopenConfig) -> None:
     ids = {
         "the host": (c.host_node_id, "host"),
         "the I/O module": (c.io_module.node_id, "io-module"),
@@ -394,8 +294,3 @@ def load_vehicle_config(path: Path) -> ConfigResult:
         "and 'io-module' (see config/canopen-vehicle.template.yaml)",
     )
     return parse_vehicle_config(text)
-
-
-# The reading shared with the other configuration files (the total station's set-up).
-ConfigReader = _Config
-Keys = _Keys

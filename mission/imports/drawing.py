@@ -34,6 +34,8 @@ from ezdxf.entities.dxfentity import DXFEntity
 from ezdxf.enums import InsertUnits
 from ezdxf.lldxf.const import DXFStructureError
 
+from vehicle.errors import ExitCode, TrackpilotError
+
 __all__ = ["DrawingError", "ImportOptions", "ImportResult", "import_drawing"]
 
 UNITS = {
@@ -45,8 +47,10 @@ CLOSED_GAP = 1e-6  # a polyline whose ends meet this closely (in drawing units) 
 HEADING_SLOP_DEG = 0.5  # a station's rotation this near a multiple of 90° is taken as it
 
 
-class DrawingError(Exception):
+class DrawingError(TrackpilotError):
     """The drawing cannot be imported; the message says what to change."""
+
+    exit_code = ExitCode.FAILED
 
 
 @dataclass(frozen=True)

@@ -24,15 +24,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from mission.execution.work import tracks_still
+from mission.files.records import Event, Log
 from mission.instruments.total_station import LockState, Poll, SetupReport, StationFix, TotalStation
+from mission.links.vehicle_link import tracks_still
 from vehicle.commands import Command, Fix
 from vehicle.fusion import PositionFix
 from vehicle.protocol import VehicleStatus
 
 __all__ = ["FeedLink", "FixFeed", "InstrumentRig"]
 
-Log = Callable[..., None]
 TAKE_S = 0.05  # the control period in which the vehicle takes a fix
 DISAGREE_FIXES = 20  # fixes in a row at rest beyond the gate: the estimate is not trusted
 
@@ -124,7 +124,9 @@ class FixFeed:
         now = self._clock()
         if self._last_fix is not None and now - self._last_summary >= 1.0:
             self._last_summary = now
-            self._log("ts_fixes", fixes=self.counts.fixes, lock=self.lock.value, **self._last_fix)
+            self._log(
+                Event.TS_FIXES, fixes=self.counts.fixes, lock=self.lock.value, **self._last_fix
+            )
 
     def _take(self, poll: Poll) -> None:
         if poll.lock is not LockState.LOCKED or poll.fix is None:
@@ -134,12 +136,12 @@ class FixFeed:
                     self.counts.lost += 1
                 else:
                     self.counts.silent += 1
-                self._log("ts_lock_lost", state=poll.lock.value, detail=poll.detail)
+                self._log(Event.TS_LOCK_LOST, state=poll.lock.value, detail=poll.detail)
             return
         if self.lock is not LockState.LOCKED:
             # The instrument had come back on its own (a silent line answering again).
             self.lock = LockState.LOCKED
-            self._log("ts_relocked", detail=poll.detail)
+            self._log(Event.TS_RELOCKED, detail=poll.detail)
         fix = poll.fix
         age_s = self._age(fix, self._clock())
         status = self._link.status()
@@ -153,7 +155,7 @@ class FixFeed:
         if refused is not None:
             self.counts.refused += 1
             if self.counts.refused == 1:
-                self._log("ts_fix_refused", reason=refused)
+                self._log(Event.TS_FIX_REFUSED, reason=refused)
             return
         self.counts.fixes += 1
         vehicle_now = status.time_s
@@ -191,12 +193,12 @@ class FixFeed:
                 f"{DISAGREE_FIXES} fixes in a row at rest, beyond the filter's gate "
                 f"({gate * 1000:.1f} mm)"
             )
-            self._log("ts_disagrees", apart_mm=round(apart * 1000, 1), x_m=fix.x_m, y_m=fix.y_m)
+            self._log(Event.TS_DISAGREES, apart_mm=round(apart * 1000, 1), x_m=fix.x_m, y_m=fix.y_m)
 
     def _relocked(self, why: str | None) -> None:
         if why is None and self.lock is not LockState.LOCKED:
             self.lock = LockState.LOCKED
-            self._log("ts_relocked", detail="aimed at the estimate and locked")
+            self._log(Event.TS_RELOCKED, detail="aimed at the estimate and locked")
 
     # --- the instrument's side -----------------------------------------------------
 
@@ -233,7 +235,7 @@ class FixFeed:
             self._thread.join(timeout=5.0)
         self._station.close()
         self._log(
-            "ts_closed",
+            Event.TS_CLOSED,
             fixes=self.counts.fixes,
             lost=self.counts.lost,
             silent=self.counts.silent,

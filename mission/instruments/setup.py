@@ -15,10 +15,9 @@ from functools import partial
 from pathlib import Path
 
 from mission.common.findings import Finding
+from mission.common.reader import Keys, Reader, format_version, parse_located
 from mission.common.yaml_source import Node, read_text
-from mission.hosting.vehicle_config import ConfigReader, Keys, format_version
 from mission.instruments.total_station import ControlPoint, SiteFrame, StationSetup
-from mission.plan.loader import parse_located
 from vehicle.sim.geocom import InstrumentParams
 
 __all__ = ["InstrumentConfig", "load_instrument_config", "parse_instrument_config"]
@@ -36,11 +35,11 @@ class InstrumentConfig:
     findings: list[Finding] = field(default_factory=list)
 
 
-def _degrees(r: ConfigReader, node: Node, what: str) -> float:
+def _degrees(r: Reader, node: Node, what: str) -> float:
     return math.radians(r.number(node, what, low=-360.0, high=360.0, unit="°"))
 
 
-def _control(r: ConfigReader, node: Node, what: str) -> tuple[ControlPoint, ...]:
+def _control(r: Reader, node: Node, what: str) -> tuple[ControlPoint, ...]:
     items = r.sequence(node, what, max_items=50, noun="control point")
     points = []
     for i, item in enumerate(items):
@@ -56,7 +55,7 @@ def _control(r: ConfigReader, node: Node, what: str) -> tuple[ControlPoint, ...]
     return tuple(points)
 
 
-def _setup(r: ConfigReader, node: Node, what: str) -> StationSetup:
+def _setup(r: Reader, node: Node, what: str) -> StationSetup:
     k = Keys(
         r,
         node,
@@ -91,7 +90,7 @@ def _setup(r: ConfigReader, node: Node, what: str) -> StationSetup:
     )
 
 
-def _lost_lock(r: ConfigReader, node: Node, what: str) -> tuple[tuple[float, float], ...]:
+def _lost_lock(r: Reader, node: Node, what: str) -> tuple[tuple[float, float], ...]:
     items = r.sequence(node, what, max_items=100, noun="window")
     out = []
     for i, item in enumerate(items):
@@ -104,7 +103,7 @@ def _lost_lock(r: ConfigReader, node: Node, what: str) -> tuple[tuple[float, flo
 
 
 def _simulated(
-    r: ConfigReader, node: Node, what: str, control: tuple[ControlPoint, ...]
+    r: Reader, node: Node, what: str, control: tuple[ControlPoint, ...]
 ) -> InstrumentParams:
     k = Keys(r, node, what, ("at", "orientation"), ("noise", "edm-lag", "lost-lock", "busy-every"))
     x, y = k("at", r.point, (0.0, 0.0))
@@ -127,7 +126,7 @@ def _simulated(
     )
 
 
-def _read(r: ConfigReader, root: Node) -> tuple[StationSetup, InstrumentParams | None]:
+def _read(r: Reader, root: Node) -> tuple[StationSetup, InstrumentParams | None]:
     k = Keys(r, root, "the set-up file", ("total-station", "setup"), ("simulated",), prefix="")
     k("total-station", format_version(r, "total-station", FORMAT_VERSION), FORMAT_VERSION)
     setup = k("setup", partial(_setup, r), None)
@@ -140,7 +139,7 @@ def _read(r: ConfigReader, root: Node) -> tuple[StationSetup, InstrumentParams |
 
 def parse_instrument_config(text: str) -> InstrumentConfig:
     """A set-up file from YAML text."""
-    read, findings = parse_located(text, ConfigReader(), _read)
+    read, findings = parse_located(text, Reader(), _read)
     if read is None or any(f.severity == "error" for f in findings):
         return InstrumentConfig(None, None, findings)
     return InstrumentConfig(read[0], read[1], findings)

@@ -30,6 +30,8 @@ from geocompy.geo import GeoCom
 from geocompy.geo.gcdata import ATR, EDMModeV2, Inclination, Measurement, Position
 from geocompy.geo.gctypes import GeoComCode, GeoComResponse
 
+from vehicle.errors import ExitCode, TrackpilotError
+
 __all__ = [
     "ClockOffset",
     "ControlPoint",
@@ -64,8 +66,10 @@ SEARCH_RAD = math.radians(10.0)  # half the window searched around a control poi
 BUSY_TRIES = 3  # a control point's measurement asked again while the instrument is busy
 
 
-class TotalStationError(Exception):
+class TotalStationError(TrackpilotError):
     """The instrument cannot be opened or set up; the message says what to change."""
+
+    exit_code = ExitCode.FAILED
 
 
 class LockState(Enum):

@@ -25,6 +25,7 @@ from mission.links.vehicle_link import (
 )
 from vehicle.clients import mac_of, socket_lines
 from vehicle.commands import Command, EStop, Stop
+from vehicle.errors import ExitCode, TrackpilotError
 from vehicle.pose import Pose, PoseCovariance
 from vehicle.protocol import (
     MAX_LINE_BYTES,
@@ -44,8 +45,10 @@ HEARTBEAT_S = 0.2
 SILENCE_S = 3.0  # no message from the vehicle for this long: the link is lost
 
 
-class ControlRefused(Exception):
+class ControlRefused(TrackpilotError):
     """Another client holds control of the vehicle; the message names it."""
+
+    exit_code = ExitCode.FAILED
 
 
 def sample_of_row(row: list[float | None]) -> StepSample:

@@ -16,6 +16,8 @@ import numpy as np
 
 from vehicle import Controller, EStop, Reset, Stop
 from vehicle.commands import Command
+from vehicle.errors import ExitCode, TrackpilotError
+from vehicle.legs import LegPosition
 from vehicle.protocol import Capabilities, VehicleStatus
 from vehicle.runtime import Runtime, SimClock
 from vehicle.sim.model import PhysicalVehicle
@@ -31,6 +33,8 @@ __all__ = [
     "StepSample",
     "VehicleIdentity",
     "VehicleLink",
+    "at_rest",
+    "tracks_still",
 ]
 
 # "failed": the robot's, at a station or a check (the vehicle's own end is never that).
@@ -66,8 +70,10 @@ class StepSample(NamedTuple):
 SampleObserver = Callable[[StepSample], None]
 
 
-class LinkLost(Exception):
+class LinkLost(TrackpilotError):
     """The vehicle does not answer."""
+
+    exit_code = ExitCode.LINK_LOST
 
 
 # The vehicle's status as the operator side sees it: one type on both sides of the link.
@@ -426,3 +432,17 @@ class InProcessLink:
 
     def close(self) -> None:
         pass
+
+
+def tracks_still(status: LinkStatus) -> bool:
+    """The vehicle idle and both tracks at zero speed."""
+    return (
+        status.state is State.IDLE
+        and status.left_speed_mps == 0.0
+        and status.right_speed_mps == 0.0
+    )
+
+
+def at_rest(status: LinkStatus) -> bool:
+    """Legs confirmed down and the tracks still: the robot may work."""
+    return status.legs is LegPosition.DOWN and tracks_still(status)

@@ -9,7 +9,6 @@ one pass. A value that is wrong is left out of the model (the plan is then
 from __future__ import annotations
 
 import contextlib
-import difflib
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -18,7 +17,18 @@ from pathlib import Path
 from typing import TypeVar
 
 from mission.common.findings import Finding, Mark
-from mission.common.yaml_source import Node, NodeMap, NodeScalar, NodeSeq, parse_yaml, read_text
+from mission.common.reader import (
+    MAX_COORDINATE_M,
+    MAX_POLYGON_POINTS,
+    kind_of,
+    parse_located,
+    shown_value,
+    unknown_key,
+)
+from mission.common.reader import Invalid as _Invalid
+from mission.common.reader import Reader as _Reader
+from mission.common.reader import Tries as _Tries
+from mission.common.yaml_source import Node, NodeMap, NodeScalar, read_text
 from mission.plan.model import (
     CheckItem,
     Landmark,
@@ -37,12 +47,9 @@ from mission.plan.model import (
 )
 from vehicle.pose import Pose
 
-__all__ = ["LoadResult", "Reader", "Tries", "load_plan", "parse_located", "parse_plan"]
+__all__ = ["LoadResult", "load_plan", "parse_plan"]
 
 FORMAT_VERSION = 1
-MAX_COORDINATE_M = 10_000.0  # a building site, not a continent
-MAX_ROUTE_ITEMS = 20_000
-MAX_POLYGON_POINTS = 10_000
 
 T = TypeVar("T")
 
@@ -57,250 +64,6 @@ class LoadResult:
     @property
     def errors(self) -> list[Finding]:
         return [f for f in self.findings if f.severity == "error"]
-
-
-class _Invalid(Exception):
-    """A value was wrong; the finding is already recorded."""
-
-
-class _Found(dict[str, tuple[Mark, Node]]):
-    """A mapping's keys: a required one that is missing has been reported already, so
-    reading it ends that part of the plan (never a KeyError)."""
-
-    def __missing__(self, key: str) -> tuple[Mark, Node]:
-        raise _Invalid()
-
-
-class _Tries:
-    """Reads that may each fail: a failed one has recorded its finding already, gives a
-    default so that the rest is still read (every error in one pass), and fails the
-    whole at :meth:`check`."""
-
-    def __init__(self) -> None:
-        self.failed = False
-
-    def __call__(self, read: Callable[[], T], default: T) -> T:
-        try:
-            return read()
-        except _Invalid:
-            self.failed = True
-            return default
-
-    def each(self, read: Callable[[Node, int], T], nodes: Sequence[Node]) -> list[T]:
-        """``read`` of every node, the ones that failed left out."""
-        out: list[T] = []
-        for i, node in enumerate(nodes):
-            try:
-                out.append(read(node, i))
-            except _Invalid:
-                self.failed = True
-        return out
-
-    def check(self) -> None:
-        if self.failed:
-            raise _Invalid()
-
-
-class _Reader:
-    """Reads located nodes against the schema, recording findings."""
-
-    def __init__(self) -> None:
-        self.findings: list[Finding] = []
-
-    def error(self, mark: Mark, message: str) -> _Invalid:
-        self.findings.append(Finding.at(mark, "error", message))
-        return _Invalid()
-
-    # --- structure ----------------------------------------------------------
-
-    def mapping(
-        self, node: Node, what: str, required: tuple[str, ...], optional: tuple[str, ...]
-    ) -> dict[str, tuple[Mark, Node]]:
-        if not isinstance(node, NodeMap):
-            raise self.error(
-                node.mark, f"{what} must be a mapping of keys to values, not {_kind(node)}"
-            )
-        known = required + optional
-        found: dict[str, tuple[Mark, Node]] = _Found()
-        suggested: set[str] = set()
-        for key, key_mark, value in node.items:
-            if key not in known:
-                self.error(key_mark, _unknown_key(key, what, known))
-                suggested.update(difflib.get_close_matches(key, known, n=1, cutoff=0.5))
-                continue
-            found[key] = (key_mark, value)
-        for key in required:
-            # A misspelt key has already been reported with its correction.
-            if key not in found and key not in suggested:
-                self.error(node.mark, f"{what} is missing the required key '{key}'")
-        return found
-
-    def sequence(
-        self,
-        node: Node,
-        what: str,
-        *,
-        min_items: int = 0,
-        max_items: int = MAX_ROUTE_ITEMS,
-        noun: str = "item",
-    ) -> tuple[Node, ...]:
-        if not isinstance(node, NodeSeq):
-            raise self.error(node.mark, f"{what} must be a list, not {_kind(node)}")
-        if len(node.items) < min_items:
-            raise self.error(
-                node.mark,
-                f"{what} needs at least {min_items} {noun}"
-                f"{'s' if min_items != 1 else ''}, has {len(node.items)}",
-            )
-        if len(node.items) > max_items:
-            raise self.error(
-                node.mark, f"{what} has {len(node.items)} items; at most {max_items} are allowed"
-            )
-        return node.items
-
-    # --- scalars ------------------------------------------------------------
-
-    def number(
-        self,
-        node: Node,
-        what: str,
-        *,
-        low: float | None = None,
-        high: float | None = None,
-        low_open: bool = False,
-        unit: str = "",
-    ) -> float:
-        value = node.value if isinstance(node, NodeScalar) else None
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, int | float)
-            or (isinstance(node, NodeScalar) and node.quoted)
-        ):
-            shown = _shown(node)
-            hint = ""
-            if isinstance(node, NodeScalar) and isinstance(node.value, str):
-                if node.quoted and isinstance(_plain_number(node.value), float):
-                    hint = " (remove the quotes)"
-                elif ":" in node.value:
-                    hint = " (YAML 1.1 reads this as a base-60 number; write it in decimal)"
-            raise self.error(node.mark, f"{what} must be a number{_in(unit)}, not {shown}{hint}")
-        number = float(value)
-        if not math.isfinite(number):
-            raise self.error(node.mark, f"{what} must be a finite number, not {value}")
-        if low is not None and (number < low or (low_open and number == low)):
-            bound = f"greater than {low:g}" if low_open else f"at least {low:g}"
-            raise self.error(node.mark, f"{what} must be {bound}{_unit(unit)}, got {number:g}")
-        if high is not None and number > high:
-            raise self.error(
-                node.mark, f"{what} must be at most {high:g}{_unit(unit)}, got {number:g}"
-            )
-        return number
-
-    def integer(self, node: Node, what: str) -> int:
-        value = node.value if isinstance(node, NodeScalar) else None
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, int)
-            or (isinstance(node, NodeScalar) and node.quoted)
-        ):
-            raise self.error(node.mark, f"{what} must be a whole number, not {_shown(node)}")
-        return value
-
-    def text(
-        self, node: Node, what: str, *, allow_numbers: bool = False, max_len: int = 200
-    ) -> str:
-        value = node.value if isinstance(node, NodeScalar) else None
-        if allow_numbers and isinstance(value, int) and not isinstance(value, bool):
-            value = str(value)
-        if not isinstance(value, str):
-            raise self.error(
-                node.mark,
-                f"{what} must be text, not {_shown(node)}"
-                + (" (put it in quotes)" if isinstance(value, bool) else ""),
-            )
-        if not value.strip():
-            raise self.error(node.mark, f"{what} must not be empty")
-        if len(value) > max_len:
-            raise self.error(node.mark, f"{what} is {len(value)} characters; at most {max_len}")
-        if any(ord(c) < 32 for c in value):
-            raise self.error(node.mark, f"{what} contains control characters")
-        return value
-
-    def point(self, node: Node, what: str) -> tuple[float, float]:
-        items = self.sequence(node, what, max_items=MAX_POLYGON_POINTS)
-        if len(items) != 2:
-            raise self.error(
-                node.mark, f"{what} must be a point [x, y] of two numbers, has {len(items)}"
-            )
-        lim = MAX_COORDINATE_M
-        x = self.number(items[0], f"{what} x", low=-lim, high=lim, unit="m")
-        y = self.number(items[1], f"{what} y", low=-lim, high=lim, unit="m")
-        return (x, y)
-
-    def points(self, node: Node, what: str, *, min_points: int) -> tuple[tuple[float, float], ...]:
-        items = self.sequence(
-            node, what, min_items=min_points, max_items=MAX_POLYGON_POINTS, noun="point"
-        )
-        tries = _Tries()
-        out = tries.each(lambda item, i: self.point(item, f"point {i + 1} of {what}"), items)
-        tries.check()
-        return tuple(out)
-
-    def optional(
-        self, found: dict[str, tuple[Mark, Node]], key: str, read: Callable[[Node], T], default: T
-    ) -> T:
-        if key not in found:
-            return default
-        return read(found[key][1])
-
-
-def _kind(node: Node) -> str:
-    if isinstance(node, NodeMap):
-        return "a mapping"
-    if isinstance(node, NodeSeq):
-        return "a list"
-    return _shown(node)
-
-
-def _shown(node: Node) -> str:
-    if isinstance(node, NodeMap):
-        return "a mapping"
-    if isinstance(node, NodeSeq):
-        return "a list"
-    value = node.value
-    if value is None:
-        return "nothing (an empty value)"
-    if isinstance(value, bool):
-        return f"the boolean {str(value).lower()}"
-    if isinstance(value, str) or node.quoted:
-        shown = str(value) if len(str(value)) <= 40 else str(value)[:37] + "..."
-        return f"the text '{shown}'"
-    return f"{value!r}"
-
-
-def _unit(unit: str) -> str:
-    return f" {unit}" if unit else ""
-
-
-_UNIT_WORDS = {"m": "metres", "s": "seconds", "°": "degrees"}
-
-
-def _in(unit: str) -> str:
-    return f" of {_UNIT_WORDS.get(unit, unit)}" if unit else ""
-
-
-def _plain_number(text: str) -> float | None:
-    try:
-        number = float(text.strip())
-    except ValueError:
-        return None
-    return number if math.isfinite(number) else None
-
-
-def _unknown_key(key: str, what: str, known: tuple[str, ...]) -> str:
-    close = difflib.get_close_matches(key, known, n=1, cutoff=0.5)
-    hint = f": did you mean '{close[0]}'?" if close else f"; known keys: {', '.join(known)}"
-    return f"unknown key '{key}' in {what}{hint}"
 
 
 # --- the schema --------------------------------------------------------------
@@ -630,7 +393,7 @@ def _read_route_item(r: _Reader, node: Node, i: int) -> RouteItem:
         raise r.error(
             node.mark,
             f"{what} must be one of 'line: ...', 'turn: ...', 'station: ...' or 'check: ...', "
-            f"not {_kind(node)}",
+            f"not {kind_of(node)}",
         )
     if len(node.items) != 1:
         keys = ", ".join(f"'{k}'" for k, _, _ in node.items) or "none"
@@ -641,7 +404,7 @@ def _read_route_item(r: _Reader, node: Node, i: int) -> RouteItem:
         )
     key, key_mark, value = node.items[0]
     if key not in _ROUTE_KINDS:
-        raise r.error(key_mark, _unknown_key(key, what, _ROUTE_KINDS))
+        raise r.error(key_mark, unknown_key(key, what, _ROUTE_KINDS))
     if key == "line":
         distance = r.number(value, f"{what}: line", low=-1000.0, high=1000.0, unit="m")
         if distance == 0.0:
@@ -676,7 +439,7 @@ def _read_direction(r: _Reader, node: Node, what: str) -> int:
         return 1
     if value == "right":
         return -1
-    raise r.error(node.mark, f"{what} must be 'left' or 'right', not {_shown(node)}")
+    raise r.error(node.mark, f"{what} must be 'left' or 'right', not {shown_value(node)}")
 
 
 def _read_turn(r: _Reader, node: Node, key_mark: Mark, i: int, what: str) -> TurnItem:
@@ -768,26 +531,6 @@ def _read_station(
     )
 
 
-R = TypeVar("R", bound="_Reader")
-
-
-def parse_located(
-    text: str, reader: R, read: Callable[[R, Node], T]
-) -> tuple[T | None, list[Finding]]:
-    """``read`` of the YAML ``text``'s root, with every finding in file order; None when
-    a value was wrong. Plans and the other files read like them (the vehicle
-    configuration) go through here."""
-    root, findings = parse_yaml(text)
-    if root is None:
-        return None, findings
-    reader.findings = findings
-    try:
-        value = read(reader, root)
-    except _Invalid:
-        return None, _sorted(reader.findings)
-    return value, _sorted(reader.findings)
-
-
 def parse_plan(text: str) -> LoadResult:
     """Load a plan from YAML text."""
     plan, findings = parse_located(text, _Reader(), _read_plan)
@@ -797,13 +540,3 @@ def parse_plan(text: str) -> LoadResult:
 def load_plan(path: Path) -> LoadResult:
     """Load a plan file; :class:`PlanFileError` when the file cannot be read at all."""
     return parse_plan(read_text(path))
-
-
-def _sorted(findings: list[Finding]) -> list[Finding]:
-    return sorted(findings, key=lambda f: (f.line, f.column))
-
-
-# The located-YAML reading, shared with the other files read like plans (the vehicle
-# configuration): every problem at its line and column, all of them in one pass.
-Reader = _Reader
-Tries = _Tries

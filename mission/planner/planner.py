@@ -22,8 +22,9 @@ from mission.plan.check import CheckResult, check_plan, site_geometry, zone_poly
 from mission.plan.geometry import trace_route
 from mission.plan.loader import parse_plan
 from mission.plan.model import CheckItem, LineItem, Plan, StationItem, TurnItem, describe_item
-from mission.planner.field import HEADING_UNITS, PlannerParams, SiteField, heading_index
+from mission.planner.field import HEADING_UNITS, SiteField, heading_index
 from mission.planner.leg import MIN_LINE_M, Leg, count_reversals
+from mission.planner.params import PlannerParams
 from mission.planner.relax import LegCost, relax_leg
 from mission.planner.search import Masks, SearchFailure, search_leg
 from mission.planner.writer import (
@@ -34,6 +35,7 @@ from mission.planner.writer import (
     render_route,
     splice_route,
 )
+from vehicle.errors import ExitCode, TrackpilotError
 from vehicle.params import GeometryParams, LinearMoveParams
 
 __all__ = ["Outcome", "PlanningError", "Target", "optimise_plan", "route_plan"]
@@ -42,8 +44,10 @@ RETRIES = 3
 RELAXED_SEEDS = 2
 
 
-class PlanningError(Exception):
+class PlanningError(TrackpilotError):
     """The planner cannot make a valid plan; the message says what and why."""
+
+    exit_code = ExitCode.FAILED
 
 
 @dataclass(frozen=True)

@@ -16,8 +16,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from mission.planner.field import HEADING_UNITS, PlannerParams, SiteField
+from mission.planner.field import HEADING_UNITS, SiteField
 from mission.planner.leg import MIN_LINE_M, Leg
+from mission.planner.params import PlannerParams
 
 __all__ = ["LegCost", "relax_leg"]
 

@@ -28,6 +28,7 @@ from mission.files.rundir import read_log
 from mission.plan import PlanFileError, check_plan, load_plan
 from mission.plan.model import Plan
 from mission.plan.svg import render_svg
+from vehicle.errors import ExitCode, TrackpilotError
 
 __all__ = ["AsBuilt", "ReportError", "StationAsBuilt", "drawing_of", "read_as_built"]
 
@@ -57,8 +58,10 @@ COLUMNS = [
 VERDICT_COLOURS = {"within": "#2e8b3e", "unverified": "#d98c00", "outside": "#c8281a"}
 
 
-class ReportError(Exception):
+class ReportError(TrackpilotError):
     """The run directory cannot give a report; the message says why."""
+
+    exit_code = ExitCode.FAILED
 
 
 @dataclass

@@ -18,11 +18,12 @@ import threading
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
-from mission.execution.work import tracks_still
+from mission.links.vehicle_link import tracks_still
 from mission.plan.model import Landmark
 from mission.robot.link import SightingFailed, WorkOrder, WorkState
 from mission.robot.server import ROBOT_PROTOCOL_VERSION
 from vehicle.clients import mac_of, socket_lines
+from vehicle.errors import ExitCode, TrackpilotError
 from vehicle.fusion import Measurement
 from vehicle.protocol import MAX_LINE_BYTES, encode_line
 
@@ -32,8 +33,10 @@ if TYPE_CHECKING:
 __all__ = ["RobotRefused", "TcpRobot"]
 
 
-class RobotRefused(Exception):
+class RobotRefused(TrackpilotError):
     """The robot could not be reached or refused the connection; the message says why."""
+
+    exit_code = ExitCode.FAILED
 
 
 class TcpRobot:

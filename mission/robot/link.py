@@ -18,6 +18,7 @@ import numpy as np
 from mission.files.rundir import append_record, robot_done
 from mission.plan.landmarks import SightingParams, sightings
 from mission.plan.model import Landmark
+from vehicle.errors import ExitCode, TrackpilotError
 from vehicle.fusion import Measurement
 
 if TYPE_CHECKING:
@@ -70,8 +71,10 @@ class RobotLink(Protocol):
         ...
 
 
-class SightingFailed(Exception):
+class SightingFailed(TrackpilotError):
     """The robot could not measure a landmark; the message says which and why."""
+
+    exit_code = ExitCode.FAILED
 
 
 class SimulatedRobot:

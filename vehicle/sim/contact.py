@@ -17,13 +17,17 @@ from typing import Any
 
 import shapely
 
+from vehicle.errors import ExitCode, TrackpilotError
+
 __all__ = ["SiteSolids", "Solid", "SolidsError"]
 
 BOUNDARY_NAME = "the site boundary"
 
 
-class SolidsError(ValueError):
+class SolidsError(TrackpilotError, ValueError):
     """A site description that cannot be read, saying what is wrong."""
+
+    exit_code = ExitCode.USAGE
 
 
 @dataclass(frozen=True, slots=True)

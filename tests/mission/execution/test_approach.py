@@ -5,8 +5,9 @@ from pathlib import Path
 import pytest
 
 from mission.execution.approach import ApproachParams, approach_sign, retrace_m
-from mission.execution.executor import Executor, Verdict
+from mission.execution.executor import Executor
 from mission.execution.vehicles import open_simulated
+from mission.files.records import Verdict
 from mission.files.rundir import RunDir, plan_hash, read_log
 from mission.plan import check_plan, compile_plan, load_plan
 from mission.plan.check import site_geometry

@@ -11,8 +11,9 @@ import shapely
 from typer.testing import CliRunner
 
 from mission.cli import app
-from mission.execution.executor import Executor, StopCause
+from mission.execution.executor import Executor
 from mission.execution.vehicles import controller_params, site_solids
+from mission.files.records import StopCause
 from mission.files.rundir import RunDir, plan_hash, read_log
 from mission.links.tcp import TcpLink
 from mission.links.vehicle_link import InProcessLink

@@ -16,8 +16,9 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from mission.cli import app
-from mission.execution.executor import Executor, StopCause
+from mission.execution.executor import Executor
 from mission.execution.vehicles import open_simulated
+from mission.files.records import StopCause
 from mission.files.rundir import RunDir, plan_hash, read_log
 from mission.plan import check_plan, compile_plan, load_plan
 from mission.robot.link import SimulatedRobot

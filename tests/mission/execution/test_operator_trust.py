@@ -15,11 +15,11 @@ import pytest
 from typer.testing import CliRunner
 
 from mission.cli import app
-from mission.execution.executor import StopCause, Verdict
 from mission.execution.session import MissionRun, carry_out
 from mission.execution.vehicles import controller_params, open_vehicle
+from mission.files.records import RunMeta, StopCause, Verdict
 from mission.files.replay import summarise
-from mission.files.rundir import RunMeta, plan_hash, read_log, resume_run, start_run
+from mission.files.rundir import plan_hash, read_log, resume_run, start_run
 from mission.links.tcp import ControlRefused, TcpLink
 from mission.plan import compile_plan, load_plan
 from mission.plan.check import check_plan

@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 from mission.cli import app
 from mission.files.replay import ReplayError, fingerprint, summarise
 from tests.mission.png_helpers import read_png as _read_png
+from tests.system_packages import needs_vulkan
 
 ROOT = Path(__file__).parents[3]
 SMALL = ROOT / "tests" / "plans" / "small-room.yaml"
@@ -199,16 +200,7 @@ def _headless_viewers() -> int:
     return count
 
 
-def _vulkan_available() -> bool:
-    return any(Path(d).glob("*.json") for d in ("/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d"))
-
-
-# CI installs the CPU Vulkan driver (.ci/run) and must run this test; elsewhere it is
-# skipped, with the reason, on a machine without one.
-@pytest.mark.skipif(
-    not _vulkan_available() and os.environ.get("CI") != "true",
-    reason="headless rendering needs a Vulkan driver: apt-get install mesa-vulkan-drivers",
-)
+@needs_vulkan
 def test_headless_screenshot_shows_the_site(run_dir, tmp_path):
     out, _ = run_dir
     png = tmp_path / "shot.png"
@@ -252,10 +244,7 @@ def test_live_serving_keeps_the_file_complete(tmp_path):
     assert "/site/plan/boundary" in summary.entities  # the scenery reached the file too
 
 
-@pytest.mark.skipif(
-    not _vulkan_available() and os.environ.get("CI") != "true",
-    reason="the stand-in viewer is rerun's headless one, which needs a Vulkan driver",
-)
+@needs_vulkan  # the stand-in viewer is rerun's headless one
 def test_view_streams_to_the_viewer_and_keeps_the_file(tmp_path, monkeypatch):
     # A headless viewer already listening stands in for the spawned one: rerun's spawn
     # finds the port taken and connects to what is there.

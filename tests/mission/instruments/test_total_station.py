@@ -18,10 +18,10 @@ from geocompy.communication import open_socket
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mission.execution.executor import StopCause
 from mission.execution.session import MissionRun, carry_out
 from mission.execution.vehicles import open_simulated
-from mission.files.rundir import RunDir, RunMeta, plan_hash, read_log
+from mission.files.records import RunMeta, StopCause
+from mission.files.rundir import RunDir, plan_hash, read_log
 from mission.instruments.feed import FixFeed, InstrumentRig
 from mission.instruments.setup import load_instrument_config, parse_instrument_config
 from mission.instruments.total_station import (

@@ -312,8 +312,9 @@ def test_a_check_that_contradicts_the_estimate_stops_the_run(tmp_path):
     # The vehicle stands 0.3 m beside the start the plan gives (and its estimate
     # believes, to a few millimetres): every sighting at the check disagrees with the
     # estimate beyond the gate. Driving on would be driving from an unknown pose.
-    from mission.execution.executor import Executor, StopCause
+    from mission.execution.executor import Executor
     from mission.execution.vehicles import simulated_link
+    from mission.files.records import StopCause
     from mission.files.rundir import RunDir, read_log
     from mission.robot.link import SimulatedRobot
     from vehicle.pose import Pose

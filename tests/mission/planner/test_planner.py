@@ -16,7 +16,8 @@ from mission.plan import check_plan, load_plan, parse_plan
 from mission.plan.check import site_geometry
 from mission.plan.geometry import footprint, trace_route
 from mission.plan.model import StationItem
-from mission.planner.field import PlannerParams, SiteField
+from mission.planner.field import SiteField
+from mission.planner.params import PlannerParams
 from mission.planner.planner import PlanningError, optimise_plan, route_plan
 from mission.planner.writer import splice_route
 from vehicle.params import GeometryParams

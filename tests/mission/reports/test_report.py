@@ -3,7 +3,6 @@ Chromium (the screenshot looked at: the site picture and the stations' rows are 
 
 import csv
 import json
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -14,6 +13,7 @@ from typer.testing import CliRunner
 
 from mission.cli import app
 from tests.mission.png_helpers import read_png
+from tests.system_packages import CHROMIUM, needs_chromium
 
 ROOT = Path(__file__).parents[3]
 PLAN = ROOT / "plans" / "tight-room-door.yaml"
@@ -58,13 +58,14 @@ def test_the_dxf_holds_each_station_as_a_point_with_attributes(run_dir, tmp_path
     assert abs(p1.dxf.insert.x - 9.05) < 0.05 and abs(p1.dxf.insert.y - 8.2) < 0.05
 
 
+@needs_chromium
 def test_the_html_page_renders_in_headless_chromium(run_dir, tmp_path):
     page = tmp_path / "ab.html"
     result = runner.invoke(app, ["report", str(run_dir), "--html", str(page)])
     assert result.exit_code == 0, result.output
     text = page.read_text("utf-8")
     assert "<svg" in text and text.count('<tr class="within">') == 3
-    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    chromium = CHROMIUM
     assert chromium, "the report's page test needs Chromium (Debian: apt-get install chromium)"
     png = tmp_path / "ab.png"
     subprocess.run(

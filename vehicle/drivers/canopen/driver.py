@@ -47,6 +47,7 @@ from vehicle.drivers.canopen.config import (
     Device,
     NodeIdentity,
 )
+from vehicle.errors import ExitCode, TrackpilotError
 from vehicle.io import VALVE_LIMIT_VOLTS, Outputs, Readings
 
 __all__ = [
@@ -73,16 +74,20 @@ class DriverState(Enum):
     ERROR = "error"
 
 
-class ConfigureRefused(Exception):
+class ConfigureRefused(TrackpilotError):
     """The devices are not what the configuration says, or do not take their set-up."""
+
+    exit_code = ExitCode.FAILED
 
     def __init__(self, problems: list[str]) -> None:
         super().__init__("; ".join(problems))
         self.problems = problems
 
 
-class DriverStateError(Exception):
+class DriverStateError(TrackpilotError):
     """A lifecycle call in a state that does not allow it (a programming error)."""
+
+    exit_code = ExitCode.FAILED
 
 
 @dataclass
