@@ -25,7 +25,8 @@ def _check_positive(value: int, name: str) -> None:
 
 @app.command(
     "demo",
-    short_help="Drive the paper's Fig. 3 move (1.5 m straight, 90° left) and a station, closed loop.",
+    short_help="Drive the paper's Fig. 3 move (1.5 m straight, 90° left) and a station, "
+    "closed loop.",
 )
 def demo(
     plant: Annotated[
