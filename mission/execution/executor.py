@@ -473,7 +473,7 @@ class Executor:
             self.plan.tolerance_m,
         )
         try:
-            self.run.write_report(report.to_json())
+            self.run.write_report(report)
         except OSError as exc:
             if not is_disk_full(exc):
                 raise

@@ -151,7 +151,7 @@ def _feed(run: MissionRun, executor: Executor) -> FixFeed | None:
 def _recorder(run: MissionRun, on_serving: Callable[[str], None] | None) -> Recorder:
     from mission.files.recording import open_recorder
 
-    name = "recording.rrd" if run.meta.resumes == 0 else f"recording.resume-{run.meta.resumes}.rrd"
+    name = run.meta.recording_name
     recorder, address = open_recorder(
         run.run_dir.path / name,
         run_key=run.meta.run_key,

@@ -22,7 +22,9 @@ __all__ = [
     "Event",
     "Log",
     "MissionReport",
+    "ReportRecord",
     "RunMeta",
+    "StationRecord",
     "StationResult",
     "StopCause",
     "Verdict",
@@ -164,39 +166,40 @@ class StationResult:
         return math.degrees(wrap_angle(self.estimated[2] - self.measured[2]))
 
     def to_json(self) -> dict[str, Any]:
-        def pose(p: tuple[float, float, float] | None) -> dict[str, float] | None:
+        """The station as the report and the checkpoint keep it (its record's JSON)."""
+        return self.record().to_json()
+
+    def record(self) -> StationRecord:
+        """The station as written into ``report.json``: positions to 0.1 mm, headings in
+        degrees, and what was derived from them at the time."""
+
+        def pose(p: tuple[float, float, float] | None) -> tuple[float, float, float] | None:
             if p is None:
                 return None
-            return {
-                "x_m": round(p[0], 4),
-                "y_m": round(p[1], 4),
-                "heading_deg": round(math.degrees(p[2]), 3),
-            }
+            return (round(p[0], 4), round(p[1], 4), round(math.degrees(p[2]), 3))
 
-        error = self.error_m
+        def r4(value: float | None) -> float | None:
+            return None if value is None else round(value, 4)
+
         heading = self.heading_error_deg
-        return {
-            "id": self.id,
-            "estimated": pose(self.estimated),
-            "measured": pose(self.measured),
-            "error_m": None if error is None else round(error, 4),
-            "heading_error_deg": None if heading is None else round(heading, 3),
-            "work": self.work,
-            "time_s": round(self.time_s, 1),
-            "planned": None
+        return StationRecord(
+            id=self.id,
+            estimated=pose(self.estimated),
+            measured=pose(self.measured),
+            error_m=r4(self.error_m),
+            heading_error_deg=None if heading is None else round(heading, 3),
+            work=self.work,
+            time_s=round(self.time_s, 1),
+            planned=None
             if self.planned is None
-            else {"x_m": round(self.planned[0], 4), "y_m": round(self.planned[1], 4)},
-            "placement_error_m": None
-            if self.placement_error_m is None
-            else round(self.placement_error_m, 4),
-            "estimated_placement_m": None
-            if self.estimated_placement_m is None
-            else round(self.estimated_placement_m, 4),
-            "uncertainty_m": None if self.uncertainty_m is None else round(self.uncertainty_m, 4),
-            "tolerance_m": self.tolerance_m,
-            "verdict": None if self.verdict is None else self.verdict.value,
-            "truth_within": self.truth_within,
-        }
+            else (round(self.planned[0], 4), round(self.planned[1], 4)),
+            placement_error_m=r4(self.placement_error_m),
+            estimated_placement_m=r4(self.estimated_placement_m),
+            uncertainty_m=r4(self.uncertainty_m),
+            tolerance_m=self.tolerance_m,
+            verdict=self.verdict,
+            truth_within=self.truth_within,
+        )
 
     @staticmethod
     def from_json(data: dict[str, Any]) -> StationResult:
@@ -254,6 +257,136 @@ class StationResult:
             planned,
             optional(data.get("uncertainty_m"), "uncertainty_m"),
             optional(data.get("tolerance_m"), "tolerance_m"),
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class StationRecord:
+    """One station of ``report.json`` as it was written: what the report, the as-built
+    and the console read back (positions in metres to 0.1 mm, headings in degrees)."""
+
+    id: str
+    estimated: tuple[float, float, float] | None  # x_m, y_m, heading_deg
+    measured: tuple[float, float, float] | None
+    error_m: float | None
+    heading_error_deg: float | None
+    work: WorkResult
+    time_s: float
+    planned: tuple[float, float] | None
+    placement_error_m: float | None
+    estimated_placement_m: float | None
+    uncertainty_m: float | None
+    tolerance_m: float | None
+    verdict: Verdict | None
+    truth_within: bool | None
+
+    def to_json(self) -> dict[str, Any]:
+        def pose(p: tuple[float, float, float] | None) -> dict[str, float] | None:
+            return None if p is None else {"x_m": p[0], "y_m": p[1], "heading_deg": p[2]}
+
+        return {
+            "id": self.id,
+            "estimated": pose(self.estimated),
+            "measured": pose(self.measured),
+            "error_m": self.error_m,
+            "heading_error_deg": self.heading_error_deg,
+            "work": self.work,
+            "time_s": self.time_s,
+            "planned": None
+            if self.planned is None
+            else {"x_m": self.planned[0], "y_m": self.planned[1]},
+            "placement_error_m": self.placement_error_m,
+            "estimated_placement_m": self.estimated_placement_m,
+            "uncertainty_m": self.uncertainty_m,
+            "tolerance_m": self.tolerance_m,
+            "verdict": None if self.verdict is None else self.verdict.value,
+            "truth_within": self.truth_within,
+        }
+
+    @staticmethod
+    def from_json(data: dict[str, Any]) -> StationRecord:
+        """A row of ``report.json``; ValueError saying what is wrong."""
+        result = StationResult.from_json(data)  # the id, work, positions and times checked
+
+        def stored(key: str) -> float | None:
+            value = data.get(key)
+            if value is None:
+                return None
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"{key} must be a number, not {value!r}")
+            if not math.isfinite(value):
+                raise ValueError(f"{key} must be finite")
+            return float(value)
+
+        def degrees(p: tuple[float, float, float] | None) -> tuple[float, float, float] | None:
+            return None if p is None else (p[0], p[1], round(math.degrees(p[2]), 3))
+
+        said = data.get("verdict")
+        verdicts = {v.value: v for v in Verdict}
+        if said is not None and said not in verdicts:
+            raise ValueError(f"verdict must be one of {', '.join(verdicts)} or null, not {said!r}")
+        truth = data.get("truth_within")
+        return StationRecord(
+            id=result.id,
+            estimated=degrees(result.estimated),
+            measured=degrees(result.measured),
+            error_m=stored("error_m"),
+            heading_error_deg=stored("heading_error_deg"),
+            work=result.work,
+            time_s=result.time_s,
+            planned=result.planned,
+            placement_error_m=stored("placement_error_m"),
+            estimated_placement_m=stored("estimated_placement_m"),
+            uncertainty_m=result.uncertainty_m,
+            tolerance_m=result.tolerance_m,
+            verdict=None if said is None else verdicts[said],
+            truth_within=truth if isinstance(truth, bool) else None,
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReportRecord:
+    """``report.json`` as it was written at the run's end."""
+
+    plan: str
+    completed: bool
+    all_within: bool
+    cause: StopCause | None
+    stations: tuple[StationRecord, ...]
+    duration_s: float
+    run_dir: str
+    reason: str
+    unwritten: tuple[str, ...]
+
+    @staticmethod
+    def from_json(data: dict[str, Any]) -> ReportRecord:
+        """``report.json``; ValueError saying what is wrong."""
+        stations = data.get("stations")
+        if not isinstance(stations, list) or not all(isinstance(s, dict) for s in stations):
+            raise ValueError("stations must be a list of station results")
+        rows = []
+        for k, station in enumerate(stations):
+            try:
+                rows.append(StationRecord.from_json(station))
+            except ValueError as exc:
+                raise ValueError(f"station {k + 1}: {exc}") from None
+        cause = data.get("cause")
+        causes = {c.value: c for c in StopCause}
+        if cause is not None and cause not in causes:
+            raise ValueError(f"cause must be one of {', '.join(causes)} or null, not {cause!r}")
+        duration = data.get("duration_s", 0.0)
+        if isinstance(duration, bool) or not isinstance(duration, int | float):
+            raise ValueError(f"duration_s must be a number, not {duration!r}")
+        return ReportRecord(
+            plan=str(data.get("plan", "")),
+            completed=data.get("completed") is True,
+            all_within=data.get("all_within") is True,
+            cause=None if cause is None else causes[cause],
+            stations=tuple(rows),
+            duration_s=float(duration),
+            run_dir=str(data.get("run_dir", "")),
+            reason=str(data.get("reason", "")),
+            unwritten=tuple(str(u) for u in data.get("unwritten") or ()),
         )
 
 
@@ -438,6 +571,11 @@ class RunMeta:
     def run_key(self) -> str:
         """The recording's identity: plan, seed and resume."""
         return f"{self.plan_hash}:{self.seed}:{self.resumes}"
+
+    @property
+    def recording_name(self) -> str:
+        """This leg's recording: ``recording.rrd``, then ``recording.resume-N.rrd``."""
+        return "recording.rrd" if self.resumes == 0 else f"recording.resume-{self.resumes}.rrd"
 
     def numbered(self, stem: str, suffix: str) -> str:
         """``stem.suffix`` for the first leg of the run, ``stem-N.suffix`` after resume N."""

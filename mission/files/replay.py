@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from mission.files.rundir import RunDir
 from vehicle.errors import ExitCode, TrackpilotError
 
 __all__ = [
@@ -66,9 +67,7 @@ def recordings_in(target: Path) -> list[Path]:
     if not target.exists():
         raise ReplayError(f"{target}: no such file or directory")
     if target.is_dir():
-        files = sorted(
-            target.glob("recording*.rrd"), key=lambda p: (p.name != "recording.rrd", p.name)
-        )
+        files = RunDir(target).recordings()
         if not files:
             raise ReplayError(
                 f"{target} holds no recording (recording.rrd): was the run made with --no-record?"

@@ -20,7 +20,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from mission.files.records import Checkpoint, RunMeta
+from mission.files.records import Checkpoint, MissionReport, ReportRecord, RunMeta
 from vehicle.errors import ExitCode, TrackpilotError
 
 __all__ = [
@@ -176,8 +176,50 @@ class RunDir:
             return None
         return Checkpoint.from_json(_json_object(self.checkpoint_path))
 
-    def write_report(self, data: dict[str, Any]) -> None:
-        self._atomic(self.report_path, data)
+    def write_report(self, report: MissionReport) -> None:
+        self._atomic(self.report_path, report.to_json())
+
+    def read_report(self) -> ReportRecord:
+        """``report.json`` (RunDirError saying what is wrong, or that there is none)."""
+        data = self._read("report.json", "is this a run that ended?")
+        try:
+            return ReportRecord.from_json(data)
+        except ValueError as exc:
+            raise RunDirError(f"{self.report_path} is damaged: {exc}") from None
+
+    def read_meta(self) -> RunMeta:
+        """``run.json`` (RunDirError saying what is wrong, or that there is none)."""
+        data = self._read("run.json", "is this a run directory?")
+        try:
+            return RunMeta.from_json(data, seed=0)
+        except (ValueError, TypeError) as exc:
+            raise RunDirError(f"{self.path / 'run.json'} is damaged: {exc}") from None
+
+    def events(self) -> list[dict[str, Any]]:
+        """The run log's records in order (none when the run wrote no log)."""
+        try:
+            return list(read_log(self.log_path)) if self.log_path.exists() else []
+        except (OSError, ValueError) as exc:
+            raise RunDirError(f"{self.log_path} cannot be read: {exc}") from None
+
+    def recordings(self) -> list[Path]:
+        """The run's recordings in the order they were made: the first leg's, then one
+        per resume."""
+
+        def leg(path: Path) -> int:
+            number = path.name.removeprefix("recording.resume-").removesuffix(".rrd")
+            return 0 if path.name == "recording.rrd" else int(number) if number.isdigit() else -1
+
+        return sorted((p for p in self.path.glob("recording*.rrd") if leg(p) >= 0), key=leg)
+
+    def _read(self, name: str, hint: str) -> dict[str, Any]:
+        path = self.path / name
+        try:
+            return _json_object(path)
+        except FileNotFoundError:
+            raise RunDirError(f"{path} is missing: {hint}") from None
+        except (OSError, ValueError, TypeError) as exc:
+            raise RunDirError(f"{path} cannot be read: {exc}") from None
 
     @staticmethod
     def _atomic(path: Path, data: dict[str, Any]) -> None:

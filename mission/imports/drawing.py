@@ -31,18 +31,14 @@ import shapely
 from ezdxf import recover, units
 from ezdxf.document import Drawing
 from ezdxf.entities.dxfentity import DXFEntity
-from ezdxf.enums import InsertUnits
 from ezdxf.lldxf.const import DXFStructureError
 
+from mission.common.units import DRAWING_UNITS
 from vehicle.errors import ExitCode, TrackpilotError
 
 __all__ = ["DrawingError", "ImportOptions", "ImportResult", "import_drawing"]
 
-UNITS = {
-    "mm": InsertUnits.Millimeters,
-    "cm": InsertUnits.Centimeters,
-    "m": InsertUnits.Meters,
-}
+
 CLOSED_GAP = 1e-6  # a polyline whose ends meet this closely (in drawing units) is closed
 HEADING_SLOP_DEG = 0.5  # a station's rotation this near a multiple of 90° is taken as it
 
@@ -109,18 +105,18 @@ def _read(path: Path) -> tuple[Drawing, int]:
 def _scale(doc: Drawing, given: str | None, path: Path) -> tuple[float, str]:
     """Metres per drawing unit, and the unit's name."""
     if given is not None:
-        if given not in UNITS:
-            raise DrawingError(f"--units must be one of {', '.join(UNITS)}, not {given!r}")
-        return units.conversion_factor(UNITS[given], InsertUnits.Meters), given
+        if given not in DRAWING_UNITS:
+            raise DrawingError(f"--units must be one of {', '.join(DRAWING_UNITS)}, not {given!r}")
+        return DRAWING_UNITS[given].metres, given
     code = int(doc.header.get("$INSUNITS", 0) or 0)
-    known = {int(v): k for k, v in UNITS.items()}
+    known = {u.insunits: u for u in DRAWING_UNITS.values()}
     if code not in known:
         said = "unitless (0)" if code == 0 else f"{units.unit_name(code)} ({code})"
         raise DrawingError(
             f"{path}: the drawing's units are {said}, which a site plan cannot take as "
             "they are: give --units mm or --units m"
         )
-    return units.conversion_factor(InsertUnits(code), InsertUnits.Meters), known[code]
+    return known[code].metres, known[code].name
 
 
 class _Drawing:
@@ -442,6 +438,11 @@ def _render(path: Path, opts: ImportOptions, unit: str, site: _Site) -> str:
         "# Route it: trackpilot plan route THIS.yaml -o PLAN.yaml",
         "plan: 1",
         f"name: {json.dumps(opts.name or path.stem)}",
+        # The drawing as data: the as-built goes back into it in its own units.
+        "drawing:",
+        f"  file: {json.dumps(path.name)}",
+        f"  sha256: {digest}",
+        f"  units: {unit}",
         "site:",
         *site.boundary,
     ]

@@ -28,9 +28,11 @@ from mission.common.reader import (
 from mission.common.reader import Invalid as _Invalid
 from mission.common.reader import Reader as _Reader
 from mission.common.reader import Tries as _Tries
+from mission.common.units import DRAWING_UNITS
 from mission.common.yaml_source import Node, NodeMap, NodeScalar, read_text
 from mission.plan.model import (
     CheckItem,
+    DrawingRef,
     Landmark,
     LineItem,
     Obstacle,
@@ -74,7 +76,7 @@ def _read_plan(r: _Reader, root: Node) -> Plan:
         root,
         "the plan",
         ("plan", "name", "site", "start"),
-        ("route", "stations", "vehicle", "tolerance", "robot"),
+        ("route", "stations", "vehicle", "tolerance", "robot", "drawing"),
     )
     parts: dict[str, object] = {}
 
@@ -101,6 +103,8 @@ def _read_plan(r: _Reader, root: Node) -> Plan:
         attempt("start", lambda: _read_start(r, top["start"][1]))
     if "robot" in top:
         attempt("robot", lambda: _read_robot(r, top["robot"][1]))
+    if "drawing" in top:
+        attempt("drawing", lambda: _read_drawing(r, top["drawing"][1]))
     if "route" in top and "stations" in top:
         r.error(
             top["stations"][0],
@@ -130,7 +134,40 @@ def _read_plan(r: _Reader, root: Node) -> Plan:
         targets=parts.get("targets", ()),  # type: ignore[arg-type]
         targets_mark=top["stations"][0] if "stations" in top else None,
         robot=parts.get("robot"),  # type: ignore[arg-type]
+        drawing=parts.get("drawing"),  # type: ignore[arg-type]
     )
+
+
+def _read_drawing(r: _Reader, node: Node) -> DrawingRef:
+    """``drawing:``, written by ``plan import``: the drawing's file, hash, units, frame."""
+    found = r.mapping(node, "drawing", ("file", "sha256", "units"), ("origin", "rotation"))
+    tries = _Tries()
+    file = tries(lambda: r.text(found["file"][1], "drawing file"), "")
+    digest = tries(lambda: r.text(found["sha256"][1], "drawing sha256"), "")
+    units = tries(lambda: r.text(found["units"][1], "drawing units"), "m")
+    if units not in DRAWING_UNITS:
+        r.error(
+            found["units"][1].mark,
+            f"drawing units must be one of {', '.join(DRAWING_UNITS)}, not {units!r}",
+        )
+        tries.failed = True
+    origin = tries(
+        lambda: r.optional(found, "origin", lambda n: r.point(n, "drawing origin"), (0.0, 0.0)),
+        (0.0, 0.0),
+    )
+    rotation = tries(
+        lambda: r.optional(
+            found,
+            "rotation",
+            lambda n: r.number(n, "drawing rotation", low=-360.0, high=360.0, unit="°"),
+            0.0,
+        ),
+        0.0,
+    )
+    tries.check()
+    if "/" in file or "\\" in file or file in (".", ".."):
+        raise r.error(found["file"][1].mark, "drawing file must be a file name beside the plan")
+    return DrawingRef(file, digest, units, DRAWING_UNITS[units].metres, origin, rotation)
 
 
 def _read_robot(r: _Reader, node: Node) -> RobotSpec:

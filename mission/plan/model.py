@@ -182,6 +182,31 @@ RouteItem = LineItem | TurnItem | StationItem | CheckItem
 
 
 @dataclass(frozen=True, slots=True)
+class DrawingRef:
+    """The drawing a site was imported from (``drawing:``): its file beside the plan, its
+    SHA-256, its units, and where the site's frame lies in it: the site's origin at
+    ``origin`` (drawing units) and its x axis along ``rotation_deg``. A point of the site
+    at ``s`` metres is at ``origin + R(rotation) s / metres_per_unit`` in the drawing."""
+
+    file: str
+    sha256: str
+    units: str
+    metres_per_unit: float
+    origin: tuple[float, float] = (0.0, 0.0)
+    rotation_deg: float = 0.0
+
+    def to_drawing(self, x_m: float, y_m: float) -> tuple[float, float]:
+        """A site point in the drawing's own coordinates and units."""
+        turn = math.radians(self.rotation_deg)
+        c, s = math.cos(turn), math.sin(turn)
+        k = 1.0 / self.metres_per_unit
+        return (
+            self.origin[0] + k * (c * x_m - s * y_m),
+            self.origin[1] + k * (s * x_m + c * y_m),
+        )
+
+
+@dataclass(frozen=True, slots=True)
 class Plan:
     """A whole site plan."""
 
@@ -197,6 +222,7 @@ class Plan:
     targets: tuple[StationItem, ...] = ()
     targets_mark: Mark | None = None
     robot: RobotSpec | None = None  # its work envelope, checked at each station
+    drawing: DrawingRef | None = None  # the drawing it was imported from, if any
 
     @property
     def stations(self) -> tuple[StationItem, ...]:

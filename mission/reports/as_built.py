@@ -13,6 +13,7 @@ picture and the station table for the site manager.
 from __future__ import annotations
 
 import csv
+import hashlib
 import html
 import io
 import json
@@ -24,7 +25,8 @@ from ezdxf.filemanagement import new as new_drawing
 from ezdxf.filemanagement import readfile as read_drawing
 from ezdxf.lldxf.const import DXFStructureError
 
-from mission.files.rundir import read_log
+from mission.common.units import DRAWING_UNITS
+from mission.files.rundir import RunDir, RunDirError
 from mission.plan import PlanFileError, check_plan, load_plan
 from mission.plan.model import Plan
 from mission.plan.svg import render_svg
@@ -128,18 +130,20 @@ class AsBuilt:
         return out.getvalue()
 
     def write_dxf(self, path: Path, over: Path | None = None) -> None:
-        """The stations as points with attributes on their own layer; ``over`` the
-        drawing the plan was imported from (its units kept)."""
-        scale = 1.0
+        """The stations as points with attributes on their own layer, in the drawing's
+        own coordinates and units (the site file's ``drawing``; metres without one),
+        into a copy of ``over`` (the drawing itself) when given."""
+        ref = self.plan.drawing
+        scale = 1.0 if ref is None else 1.0 / ref.metres_per_unit
         if over is not None:
             try:
                 doc = read_drawing(over)
             except (OSError, DXFStructureError) as exc:
                 raise ReportError(f"cannot read the drawing {over}: {exc}") from None
-            scale = 1000.0 if int(doc.header.get("$INSUNITS", 6) or 6) == 4 else 1.0
         else:
             doc = new_drawing("R2010")
-            doc.header["$INSUNITS"] = 6  # metres
+            unit = DRAWING_UNITS["m"] if ref is None else DRAWING_UNITS[ref.units]
+            doc.header["$INSUNITS"] = unit.insunits
         if LAYER not in doc.layers:
             doc.layers.add(LAYER, color=1)
         if BLOCK not in doc.blocks:
@@ -150,15 +154,17 @@ class AsBuilt:
                 at = (0.08 * scale, -0.08 * scale * k)
                 block.add_attdef(tag, at, dxfattribs={"height": 0.05 * scale})
         msp = doc.modelspace()
+        turn = 0.0 if ref is None else ref.rotation_deg
         for s in self.stations:
             if s.estimated is None:
                 continue
             x, y, heading = s.estimated
-            ref = msp.add_blockref(
-                BLOCK, (x * scale, y * scale), dxfattribs={"layer": LAYER, "rotation": heading}
+            at = (x, y) if ref is None else ref.to_drawing(x, y)
+            ref_block = msp.add_blockref(
+                BLOCK, at, dxfattribs={"layer": LAYER, "rotation": heading + turn}
             )
             planned = "" if s.planned is None else f"{s.planned[0]:.4f} {s.planned[1]:.4f}"
-            ref.add_auto_attribs(
+            ref_block.add_auto_attribs(
                 {
                     "ID": s.id,
                     "VERDICT": s.verdict,
@@ -254,84 +260,65 @@ def _evidence(log: list[dict[str, Any]]) -> dict[str, tuple[list[str], int]]:
     return out
 
 
-def _json(path: Path) -> dict[str, Any]:
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ReportError(f"{path} is missing: is this a run directory that ended?") from None
-    except (OSError, ValueError) as exc:
-        raise ReportError(f"{path} cannot be read: {exc}") from None
-    if not isinstance(data, dict):
-        raise ReportError(f"{path} is not a run's file")
-    return data
-
-
-def _pair(value: Any, *keys: str) -> tuple[float, ...] | None:
-    if not isinstance(value, dict) or any(not isinstance(value.get(k), int | float) for k in keys):
-        return None
-    return tuple(float(value[k]) for k in keys)
-
-
 def read_as_built(run_dir: Path, plan_file: Path | None = None) -> AsBuilt:
     """The as-built of the run in ``run_dir`` (its plan from run.json unless given)."""
     if not run_dir.is_dir():
         raise ReportError(f"{run_dir} is not a directory: give a run directory (runs/...)")
-    meta = _json(run_dir / "run.json")
-    report = _json(run_dir / "report.json")
-    path = plan_file or Path(str(meta.get("plan_file", "")))
+    run = RunDir(run_dir)
+    try:
+        meta = run.read_meta()
+        report = run.read_report()
+        log = run.events()
+    except RunDirError as exc:
+        raise ReportError(str(exc)) from None
+    path = plan_file or Path(meta.plan_file)
     try:
         loaded = load_plan(path)
     except PlanFileError as exc:
         raise ReportError(f"the run's plan: {exc} (give it with --plan)") from None
     if loaded.plan is None:
         raise ReportError(f"the run's plan {path} does not load: `trackpilot validate {path}`")
-    log_path = run_dir / "run.jsonl"
-    log = list(read_log(log_path)) if log_path.exists() else []
     evidence = _evidence(log)
     stations = []
-    for s in report.get("stations") or ():
-        sid = str(s.get("id"))
-        est = _pair(s.get("estimated"), "x_m", "y_m", "heading_deg")
-        planned = _pair(s.get("planned"), "x_m", "y_m")
-        true = _pair(s.get("measured"), "x_m", "y_m")
-        checks, fixes = evidence.get(sid, ([], 0))
+    for s in report.stations:
+        checks, fixes = evidence.get(s.id, ([], 0))
         stations.append(
             StationAsBuilt(
-                sid,
-                (planned[0], planned[1]) if planned else None,
-                (est[0], est[1], est[2]) if est else None,
-                s.get("uncertainty_m"),
-                s.get("estimated_placement_m"),
-                str(s.get("verdict") or "-"),
-                str(s.get("work") or "-"),
-                s.get("time_s"),
-                (true[0], true[1]) if true else None,
-                s.get("error_m"),
+                s.id,
+                s.planned,
+                s.estimated,
+                s.uncertainty_m,
+                s.estimated_placement_m,
+                "-" if s.verdict is None else s.verdict.value,
+                s.work,
+                s.time_s,
+                None if s.measured is None else (s.measured[0], s.measured[1]),
+                s.error_m,
                 checks,
                 fixes,
             )
         )
-    tolerance = loaded.plan.tolerance_m
     return AsBuilt(
         run_dir,
         path,
         loaded.plan,
-        bool(report.get("completed")),
-        tolerance,
+        report.completed,
+        loaded.plan.tolerance_m,
         stations,
         any(s.true is not None for s in stations),
-        meta,
+        meta.to_json(),
     )
 
 
-def drawing_of(plan_file: Path) -> Path | None:
-    """The drawing a plan was imported from, when its first line names one beside it."""
-    try:
-        first = plan_file.read_text(encoding="utf-8").splitlines()[0]
-    except (OSError, IndexError, UnicodeDecodeError):
-        return None
-    if not first.startswith("# Imported from "):
-        return None
-    name = first.removeprefix("# Imported from ").split(" (sha256", 1)[0]
-    candidate = plan_file.parent / name
-    return candidate if candidate.exists() else None
+def drawing_of(plan_file: Path, plan: Plan) -> tuple[Path | None, str]:
+    """The drawing the plan was imported from, when it is beside the plan and unchanged
+    since (its SHA-256 as the site file records it); else None and why not."""
+    ref = plan.drawing
+    if ref is None:
+        return None, "the plan names no drawing (it was not imported)"
+    candidate = plan_file.parent / ref.file
+    if not candidate.is_file():
+        return None, f"its drawing {ref.file} is not beside the plan"
+    if hashlib.sha256(candidate.read_bytes()).hexdigest() != ref.sha256:
+        return None, f"{ref.file} has changed since the plan was imported from it"
+    return candidate, ""

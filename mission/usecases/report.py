@@ -35,14 +35,15 @@ def report_run(
         write_atomically(csv_file, built.csv_text())
         done.written.append(f"wrote {csv_file}: {len(built.stations)} stations")
     if dxf_file is not None:
-        over = drawing_of(built.plan_file)
+        over, why_not = drawing_of(built.plan_file, built.plan)
         try:
             built.write_dxf(dxf_file, over)
         except (ReportError, OSError) as exc:
             raise Refused(f"cannot write {dxf_file}: {exc}") from None
-        done.written.append(
-            f"wrote {dxf_file}" + (f" over {over}" if over else "") + ", layer TRACKPILOT-AS-BUILT"
-        )
+        ref = built.plan.drawing
+        units = "metres" if ref is None else f"the drawing's units ({ref.units})"
+        where = f" over {over}" if over else f" (a new drawing: {why_not})"
+        done.written.append(f"wrote {dxf_file}{where}, layer TRACKPILOT-AS-BUILT, in {units}")
     if html_file is not None:
         write_atomically(html_file, built.html_text())
         done.written.append(f"wrote {html_file}")
