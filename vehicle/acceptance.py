@@ -55,18 +55,23 @@ def refusal(command: Command, view: ControllerView) -> str | None:
     if busy is not None:
         return busy
     match command:
-        case Line(distance_m=d, reference=ref):
-            if not (math.isfinite(d) and d != 0.0):
-                return "a line needs a finite, non-zero distance"
-            if abs(d) > MAX_LINE_M:
-                return f"a line of {d:.1f} m is longer than {MAX_LINE_M:.0f} m: split it"
-            if ref is not None and (why := _pose_refusal(ref)) is not None:
-                return f"the line's reference: {why}"
-            return _legs_refusal(view)
+        case Line():
+            return _line_refusal(command) or _legs_refusal(view)
         case Turn():
             return _turn_refusal(command, view) or _legs_refusal(view)
         case SetPose(pose=pose):
             return _pose_refusal(pose)
+    return None
+
+
+def _line_refusal(line: Line) -> str | None:
+    d, ref = line.distance_m, line.reference
+    if not (math.isfinite(d) and d != 0.0):
+        return "a line needs a finite, non-zero distance"
+    if abs(d) > MAX_LINE_M:
+        return f"a line of {d:.1f} m is longer than {MAX_LINE_M:.0f} m: split it"
+    if ref is not None and (why := _pose_refusal(ref)) is not None:
+        return f"the line's reference: {why}"
     return None
 
 

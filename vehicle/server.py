@@ -299,53 +299,40 @@ class VehicleServer:
         return client.alive
 
     def _dispatch(self, client: Client, line: bytes) -> None:
-        try:
-            message = json.loads(line.decode("utf-8"))
-        except (UnicodeDecodeError, ValueError):
-            self._refuse(client, "not a JSON object: ignored")
-            return
-        except RecursionError:
-            self._refuse(client, "nested too deep: ignored")
-            return
-        if not isinstance(message, dict) or not isinstance(message.get("type"), str):
-            self._refuse(client, "a message is an object with a 'type'")
+        message = _parse(line)
+        if isinstance(message, str):
+            self._refuse(client, message)
             return
         kind = message["type"]
         if not client.authenticated:
             self._authenticate(client, message)
-            return
-        if kind == "heartbeat":
-            seq = message.get("seq")
-            # A replayed (old) heartbeat does not keep the vehicle alive.
-            if isinstance(seq, int) and not isinstance(seq, bool) and seq > client.last_seq:
-                client.last_seq = seq
-                client.last_heartbeat = time.monotonic()
-            return
-        if kind == "status":
+        elif kind == "heartbeat":
+            _heartbeat(client, message)
+        elif kind == "status":
             client.send(self._status_message())
-            return
-        if kind == "estop":
+        elif kind == "estop":
             self._estop(client, message)
-            return
-        if kind == "subscribe":
+        elif kind == "subscribe":
             client.telemetry = message.get("telemetry") is True
             client.send({"type": "accepted", "id": message.get("id")})
-            return
-        if kind in ("acquire", "release"):
+        elif kind in ("acquire", "release"):
             self._lease(client, message, kind)
-            return
-        if kind in ("command", "reset", "sim_place", "sim_site"):
-            refused = self._not_holder(client)
-            if refused is not None:
-                client.send({"type": "refused", "id": message.get("id"), "reason": refused})
-            elif kind == "sim_place":
-                self._sim_place(client, message)
-            elif kind == "sim_site":
-                self._sim_site(client, message)
-            else:
-                self._command(client, message, kind)
-            return
-        self._refuse(client, f"unknown message type {kind[:40]!r}")
+        elif kind in ("command", "reset", "sim_place", "sim_site"):
+            self._holders_message(client, message, kind)
+        else:
+            self._refuse(client, f"unknown message type {kind[:40]!r}")
+
+    def _holders_message(self, client: Client, message: dict[str, Any], kind: str) -> None:
+        """A command, reset or simulator order: only from the client holding control."""
+        refused = self._not_holder(client)
+        if refused is not None:
+            client.send({"type": "refused", "id": message.get("id"), "reason": refused})
+        elif kind == "sim_place":
+            self._sim_place(client, message)
+        elif kind == "sim_site":
+            self._sim_site(client, message)
+        else:
+            self._command(client, message, kind)
 
     def _authenticate(self, client: Client, message: dict[str, Any]) -> None:
         if message.get("type") != "auth":
@@ -607,3 +594,24 @@ def sim_site(sim: SimulatedWorld | None, message: dict[str, Any]) -> dict[str, A
     except SolidsError as exc:
         return {"type": "refused", "id": cid, "reason": str(exc)}
     return {"type": "accepted", "id": cid}
+
+
+def _parse(line: bytes) -> dict[str, Any] | str:
+    """The message on ``line``, or why it is refused."""
+    try:
+        message = json.loads(line.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError):
+        return "not a JSON object: ignored"
+    except RecursionError:
+        return "nested too deep: ignored"
+    if not isinstance(message, dict) or not isinstance(message.get("type"), str):
+        return "a message is an object with a 'type'"
+    return message
+
+
+def _heartbeat(client: Client, message: dict[str, Any]) -> None:
+    seq = message.get("seq")
+    # A replayed (old) heartbeat does not keep the vehicle alive.
+    if isinstance(seq, int) and not isinstance(seq, bool) and seq > client.last_seq:
+        client.last_seq = seq
+        client.last_heartbeat = time.monotonic()

@@ -37,7 +37,7 @@ def validate(
     ] = "improved",
 ) -> None:
     """Check a site plan: every error and warning at file:line:column, then a summary."""
-    from mission.usecases.plans import validate_plan
+    from mission.usecases.validate import validate_plan
 
     loaded, checked = validate_plan(plan, predict=predict, controller=controller)
     findings = checked.findings if checked is not None else loaded.findings

@@ -337,20 +337,12 @@ def recorded_vehicle(path: Path) -> str | None:
         return None
 
 
-def resume_run(
-    path: Path,
-    plan_hash: str,
-    steps: int,
-    *,
-    seed: int,
-    check: Callable[[Checkpoint], object] | None = None,
-) -> tuple[RunDir, RunMeta, Checkpoint]:
-    """The run in ``path``, its metadata (one more resume) and its checkpoint, when the
-    plan is unchanged and the run not yet complete; ``check`` (ValueError when the
-    checkpoint's content does not fit the plan) runs before anything is written."""
-    run_dir = RunDir(path)
-    meta_path = path / "run.json"
-    if not meta_path.exists():
+def _resumable(
+    run_dir: RunDir, plan_hash: str, steps: int, seed: int
+) -> tuple[RunMeta, Checkpoint]:
+    """The run's metadata and checkpoint, when it can be resumed with this plan."""
+    path = run_dir.path
+    if not (path / "run.json").exists():
         raise RunDirError(f"{path} is not a trackpilot run directory (no run.json)")
     try:
         meta = _read_meta(path, seed=seed)
@@ -378,6 +370,22 @@ def resume_run(
         )
     if checkpoint.next_step == steps:
         raise RunDirError(f"the run in {path} has already completed")
+    return meta, checkpoint
+
+
+def resume_run(
+    path: Path,
+    plan_hash: str,
+    steps: int,
+    *,
+    seed: int,
+    check: Callable[[Checkpoint], object] | None = None,
+) -> tuple[RunDir, RunMeta, Checkpoint]:
+    """The run in ``path``, its metadata (one more resume) and its checkpoint, when the
+    plan is unchanged and the run not yet complete; ``check`` (ValueError when the
+    checkpoint's content does not fit the plan) runs before anything is written."""
+    run_dir = RunDir(path)
+    meta, checkpoint = _resumable(run_dir, plan_hash, steps, seed)
     try:
         robot_done(run_dir.robot_journal)
     except (OSError, ValueError) as exc:

@@ -12,6 +12,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from mission.links.handshake import handshake
 from mission.links.vehicle_link import (
     Capabilities,
     LinkEvent,
@@ -23,7 +24,7 @@ from mission.links.vehicle_link import (
     VehicleIdentity,
     follow,
 )
-from vehicle.clients import mac_of, socket_lines
+from vehicle.clients import socket_lines
 from vehicle.commands import Command, EStop, Stop
 from vehicle.errors import ExitCode, TrackpilotError
 from vehicle.pose import Pose, PoseCovariance
@@ -126,28 +127,14 @@ class TcpLink:
         """Connect and authenticate; with ``holder``, take control under that name
         (ControlRefused naming who holds it)."""
         sock = socket.create_connection((host, port), timeout=timeout_s)
-        reader = sock.makefile("rb")
-        hello = json.loads(reader.readline(MAX_LINE_BYTES + 1) or b"{}")
-        if isinstance(hello, dict) and hello.get("type") == "error":
-            sock.close()
-            raise ConnectionError(f"the vehicle refused the connection: {hello.get('reason')}")
-        if not isinstance(hello, dict) or hello.get("type") != "hello":
-            raise ValueError("the peer is not a trackpilot vehicle")
-        if hello.get("protocol") != PROTOCOL_VERSION:
-            raise ValueError(
-                f"the vehicle speaks protocol {hello.get('protocol')}, this trackpilot "
-                f"{PROTOCOL_VERSION}: update the one that is older"
-            )
-        auth: dict[str, Any] = {"type": "auth"}
-        if hello.get("auth") == "hmac-sha256":
-            if not secret:
-                raise ValueError("the vehicle requires a shared secret: give --secret-file")
-            auth["mac"] = mac_of(secret, str(hello["nonce"]))
-        sock.sendall((json.dumps(auth) + "\n").encode())
-        reply = json.loads(reader.readline(MAX_LINE_BYTES + 1) or b"{}")
-        if reply.get("type") != "auth_ok":
-            raise ValueError(f"the vehicle refused the connection: {reply.get('reason')}")
-        reader.close()
+        hello = handshake(
+            sock,
+            peer="the vehicle",
+            is_peer=lambda h: h.get("type") == "hello",
+            not_peer="the peer is not a trackpilot vehicle",
+            protocol=PROTOCOL_VERSION,
+            secret=secret,
+        ).hello
         sock.settimeout(0.5)
         vehicle = hello.get("vehicle") or {}
         link = TcpLink(

@@ -15,8 +15,8 @@ from enum import Enum
 import numpy as np
 import shapely
 
+import mission.plan.accuracy as accuracy
 from mission.common.findings import Finding, Mark
-from mission.plan import accuracy
 from mission.plan.geometry import ItemGeometry, footprint, trace_route
 from mission.plan.landmarks import SightingParams, sight_problem, unfixed_axis
 from mission.plan.model import (

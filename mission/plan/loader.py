@@ -79,32 +79,26 @@ def _read_plan(r: _Reader, root: Node) -> Plan:
         ("route", "stations", "vehicle", "tolerance", "robot", "drawing"),
     )
     parts: dict[str, object] = {}
+    # Each optional part read on its own: a wrong one is reported, the others still read.
+    readers: dict[str, Callable[[Node], object]] = {
+        "plan": lambda n: _read_version(r, n),
+        "name": lambda n: r.text(n, "name"),
+        "site": lambda n: _read_site(r, n),
+        "vehicle": lambda n: _read_vehicle(r, n),
+        "tolerance": lambda n: r.number(n, "tolerance", low=0.0, low_open=True, high=1.0, unit="m"),
+        "start": lambda n: _read_start(r, n),
+        "robot": lambda n: _read_robot(r, n),
+        "drawing": lambda n: _read_drawing(r, n),
+    }
+    for key, read in readers.items():
+        if key in top:
+            with contextlib.suppress(_Invalid):
+                parts["version" if key == "plan" else key] = read(top[key][1])
 
     def attempt(key: str, read: Callable[[], object]) -> None:
         with contextlib.suppress(_Invalid):
             parts[key] = read()
 
-    if "plan" in top:
-        attempt("version", lambda: _read_version(r, top["plan"][1]))
-    if "name" in top:
-        attempt("name", lambda: r.text(top["name"][1], "name"))
-    if "site" in top:
-        attempt("site", lambda: _read_site(r, top["site"][1]))
-    if "vehicle" in top:
-        attempt("vehicle", lambda: _read_vehicle(r, top["vehicle"][1]))
-    if "tolerance" in top:
-        attempt(
-            "tolerance",
-            lambda: r.number(
-                top["tolerance"][1], "tolerance", low=0.0, low_open=True, high=1.0, unit="m"
-            ),
-        )
-    if "start" in top:
-        attempt("start", lambda: _read_start(r, top["start"][1]))
-    if "robot" in top:
-        attempt("robot", lambda: _read_robot(r, top["robot"][1]))
-    if "drawing" in top:
-        attempt("drawing", lambda: _read_drawing(r, top["drawing"][1]))
     if "route" in top and "stations" in top:
         r.error(
             top["stations"][0],

@@ -94,6 +94,49 @@ def _shift(mask: np.ndarray, di: int, dj: int) -> np.ndarray:
     return out
 
 
+def _ends_blocked(
+    masks: Masks,
+    start: tuple[int, int],
+    start_xy: tuple[float, float],
+    h0: int,
+    goal: tuple[int, int],
+    goal_xy: tuple[float, float],
+    goal_headings: tuple[int, ...],
+) -> SearchFailure | None:
+    """Why no leg can begin at the start or end at the goal, or None."""
+    if not masks.line_free[h0 % 2][start]:
+        return SearchFailure(
+            f"the vehicle cannot leave ({start_xy[0]:.2f}, {start_xy[1]:.2f}): its footprint "
+            f"there is closer than {masks.need_m:.2f} m to something"
+        )
+    if not any(masks.line_free[h % 2][goal] for h in goal_headings):
+        return SearchFailure(
+            f"its footprint at ({goal_xy[0]:.2f}, {goal_xy[1]:.2f}) is closer than "
+            f"{masks.need_m:.2f} m to a wall, an obstacle or the boundary"
+        )
+    return None
+
+
+def _straight_leg(
+    masks: Masks,
+    start: tuple[int, int],
+    start_xy: tuple[float, float],
+    h0: int,
+    goal: tuple[int, int],
+    goal_xy: tuple[float, float],
+    goal_headings: tuple[int, ...],
+) -> Leg | None:
+    """One line, if the station is exactly ahead or behind and the line is free."""
+    u = (math.cos(h0 * math.pi / 2), math.sin(h0 * math.pi / 2))
+    dx, dy = goal_xy[0] - start_xy[0], goal_xy[1] - start_xy[1]
+    along = dx * u[0] + dy * u[1]
+    across = -dx * u[1] + dy * u[0]
+    runs = masks.runs[h0 % 2]
+    if h0 in goal_headings and abs(across) < MIN_LINE_M / 2 and runs[start] == runs[goal] != 0:
+        return Leg(start_xy, h0, (), (), (), np.array([along]))
+    return None
+
+
 def search_leg(
     masks: Masks,
     start_xy: tuple[float, float],
@@ -113,25 +156,12 @@ def search_leg(
     if start is None or goal is None:
         return SearchFailure("it is outside the site")
     h0 = start_heading
-    if not masks.line_free[h0 % 2][start]:
-        return SearchFailure(
-            f"the vehicle cannot leave ({start_xy[0]:.2f}, {start_xy[1]:.2f}): its footprint "
-            f"there is closer than {masks.need_m:.2f} m to something"
-        )
-    if not any(masks.line_free[h % 2][goal] for h in goal_headings):
-        return SearchFailure(
-            f"its footprint at ({goal_xy[0]:.2f}, {goal_xy[1]:.2f}) is closer than "
-            f"{masks.need_m:.2f} m to a wall, an obstacle or the boundary"
-        )
-
-    # One line, if the station is exactly ahead or behind and the line is free.
-    u = (math.cos(h0 * math.pi / 2), math.sin(h0 * math.pi / 2))
-    dx, dy = goal_xy[0] - start_xy[0], goal_xy[1] - start_xy[1]
-    along = dx * u[0] + dy * u[1]
-    across = -dx * u[1] + dy * u[0]
-    runs = masks.runs[h0 % 2]
-    if h0 in goal_headings and abs(across) < MIN_LINE_M / 2 and runs[start] == runs[goal] != 0:
-        return [Leg(start_xy, h0, (), (), (), np.array([along]))]
+    refused = _ends_blocked(masks, start, start_xy, h0, goal, goal_xy, goal_headings)
+    if refused is not None:
+        return refused
+    straight = _straight_leg(masks, start, start_xy, h0, goal, goal_xy, goal_headings)
+    if straight is not None:
+        return [straight]
 
     ny, nx = field.ny, field.nx
     first_reach = np.full((4, ny, nx), NEVER, dtype=np.int16)
@@ -141,15 +171,7 @@ def search_leg(
     first_arrival[h0][start] = 0
     reached = np.zeros((4, ny, nx), dtype=bool)
     for k in range(max_turns + 1):
-        grew = False
-        for h in range(4):
-            if arrivals[h].any():
-                now = masks.slide(arrivals[h], h)
-                new = now & ~reached[h]
-                if new.any():
-                    grew = True
-                    first_reach[h][new] = k
-                    reached[h] |= new
+        grew = _slide_all(masks, arrivals, reached, first_reach, k)
         if k > 0:
             legs = [
                 leg
@@ -256,15 +278,7 @@ def _walk_back(
                 1
             ]
             layers = first_arrival[heading][cand[:, 0], cand[:, 1]].astype(int)
-            picks: set[int] = set()
-            for subset in (ahead >= 0, ahead < 0):
-                idx = np.flatnonzero(subset)
-                if idx.size == 0:
-                    continue
-                picks.add(int(idx[np.argmin(np.abs(ahead[idx]))]))
-                picks.add(int(idx[np.argmax(np.abs(ahead[idx]))]))
-                picks.add(int(idx[np.lexsort((np.abs(ahead[idx]), layers[idx]))[0]]))
-            for c in picks:
+            for c in _picks(ahead, layers):
                 a = (int(cand[c, 0]), int(cand[c, 1]))
                 backward = ahead[c] < 0
                 line_cost = p.length_weight * abs(float(ahead[c])) * r
@@ -275,23 +289,7 @@ def _walk_back(
                     done.append(replace(part, target=a, cost=cost))
                     continue
                 layer_a = int(first_arrival[heading][a])
-                for d in (1, -1):
-                    hp = (heading - d) % 4
-                    di, dj = masks.turn_cells[(hp, d)]
-                    s = (a[0] - di, a[1] - dj)
-                    if not (0 <= s[0] < field.ny and 0 <= s[1] < field.nx):
-                        continue
-                    if first_reach[hp][s] <= layer_a - 1 and masks.turn_free[(hp, d)][s]:
-                        grown.append(
-                            _Partial(
-                                s,
-                                hp,
-                                layer_a - 1,
-                                (d, *part.turns),
-                                ((a, s), *part.points),
-                                cost + p.turn_weight_m,
-                            )
-                        )
+                grown += _turns_into(masks, first_reach, part, a, layer_a, cost)
         grown.sort(key=lambda q: q.cost)
         unique: dict[tuple[object, ...], _Partial] = {}
         for q in grown:
@@ -301,6 +299,67 @@ def _walk_back(
             break
     done.sort(key=lambda q: q.cost)
     return [_leg_of(masks, start_xy, h0, goal, q) for q in done[:keep]]
+
+
+def _slide_all(
+    masks: Masks, arrivals: np.ndarray, reached: np.ndarray, first_reach: np.ndarray, k: int
+) -> bool:
+    """Wavefront ``k``: every arrival slid along its heading; whether anything new was
+    reached."""
+    grew = False
+    for h in range(4):
+        if arrivals[h].any():
+            new = masks.slide(arrivals[h], h) & ~reached[h]
+            if new.any():
+                grew = True
+                first_reach[h][new] = k
+                reached[h] |= new
+    return grew
+
+
+def _picks(ahead: np.ndarray, layers: np.ndarray) -> set[int]:
+    """The line's beginnings worth trying: forward and backward, each the nearest, the
+    farthest, and the one of the earliest wavefront."""
+    picks: set[int] = set()
+    for subset in (ahead >= 0, ahead < 0):
+        idx = np.flatnonzero(subset)
+        if idx.size == 0:
+            continue
+        picks.add(int(idx[np.argmin(np.abs(ahead[idx]))]))
+        picks.add(int(idx[np.argmax(np.abs(ahead[idx]))]))
+        picks.add(int(idx[np.lexsort((np.abs(ahead[idx]), layers[idx]))[0]]))
+    return picks
+
+
+def _turns_into(
+    masks: Masks,
+    first_reach: np.ndarray,
+    part: _Partial,
+    a: tuple[int, int],
+    layer_a: int,
+    cost: float,
+) -> list[_Partial]:
+    """The partial legs one turn earlier: each turn that ends where the line began."""
+    field = masks.field
+    grown = []
+    for d in (1, -1):
+        hp = (part.heading - d) % 4
+        di, dj = masks.turn_cells[(hp, d)]
+        s = (a[0] - di, a[1] - dj)
+        if not (0 <= s[0] < field.ny and 0 <= s[1] < field.nx):
+            continue
+        if first_reach[hp][s] <= layer_a - 1 and masks.turn_free[(hp, d)][s]:
+            grown.append(
+                _Partial(
+                    s,
+                    hp,
+                    layer_a - 1,
+                    (d, *part.turns),
+                    ((a, s), *part.points),
+                    cost + field.params.turn_weight_m,
+                )
+            )
+    return grown
 
 
 def _leg_of(

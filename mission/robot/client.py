@@ -18,14 +18,15 @@ import threading
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
+from mission.links.handshake import HandshakeError, handshake
 from mission.links.vehicle_link import tracks_still
 from mission.plan.model import Landmark
 from mission.robot.link import SightingFailed, WorkOrder, WorkState
 from mission.robot.server import ROBOT_PROTOCOL_VERSION
-from vehicle.clients import mac_of, socket_lines
+from vehicle.clients import socket_lines
 from vehicle.errors import ExitCode, TrackpilotError
 from vehicle.fusion import Measurement
-from vehicle.protocol import MAX_LINE_BYTES, encode_line
+from vehicle.protocol import encode_line
 
 if TYPE_CHECKING:
     from mission.links.vehicle_link import LinkStatus
@@ -73,36 +74,21 @@ class TcpRobot:
             raise RobotRefused(
                 f"cannot reach the robot at {host}:{port}: {exc.strerror or exc}"
             ) from None
-        reader = sock.makefile("rb")
         try:
-            hello = json.loads(reader.readline(MAX_LINE_BYTES + 1) or b"{}")
-            if not isinstance(hello, dict) or hello.get("role") != "robot":
-                raise RobotRefused(f"{host}:{port} is not a robot speaking the robot protocol")
-            if hello.get("protocol") != ROBOT_PROTOCOL_VERSION:
-                raise RobotRefused(
-                    f"the robot speaks protocol {hello.get('protocol')}, this trackpilot "
-                    f"{ROBOT_PROTOCOL_VERSION}: update the one that is older"
-                )
-            auth: dict[str, Any] = {"type": "auth"}
-            if hello.get("auth") == "hmac-sha256":
-                if not secret:
-                    raise RobotRefused("the robot requires a shared secret: give --secret-file")
-                auth["mac"] = mac_of(secret, str(hello.get("nonce")))
-            sock.sendall(encode_line(auth))
-            reply = json.loads(reader.readline(MAX_LINE_BYTES + 1) or b"{}")
-            if not isinstance(reply, dict) or reply.get("type") != "auth_ok":
-                why = reply.get("reason") if isinstance(reply, dict) else "no answer"
-                raise RobotRefused(f"the robot refused the connection: {why}")
-            # The robot says how its arm stands right after the welcome.
-            state = json.loads(reader.readline(MAX_LINE_BYTES + 1) or b"{}")
+            greeting = handshake(
+                sock,
+                peer="the robot",
+                is_peer=lambda h: h.get("role") == "robot",
+                not_peer=f"{host}:{port} is not a robot speaking the robot protocol",
+                protocol=ROBOT_PROTOCOL_VERSION,
+                secret=secret,
+                lines_after=1,  # the robot says how its arm stands right after the welcome
+            )
+        except HandshakeError as exc:
+            raise RobotRefused(str(exc)) from None
         except (OSError, ValueError) as exc:
-            with contextlib.suppress(OSError):
-                sock.close()
-            if isinstance(exc, RobotRefused):
-                raise
             raise RobotRefused(f"the robot at {host}:{port} did not say hello: {exc}") from None
-        finally:
-            reader.close()
+        hello, (state,) = greeting.hello, greeting.after
         sock.settimeout(0.5)
         robot = TcpRobot(sock, str((hello.get("robot") or {}).get("name", "robot")), silence_s)
         if isinstance(state, dict) and state.get("type") == "state":

@@ -31,7 +31,7 @@ from canopen.nmt import NMT_STATES
 from canopen.pdo.base import PdoMap
 from canopen.sdo.exceptions import SdoAbortedError
 
-from vehicle.drivers.canopen import objects as obj
+import vehicle.drivers.canopen.objects as obj
 from vehicle.drivers.canopen.config import CanopenConfig, CommsLossState, Device
 from vehicle.io import Outputs, Readings
 from vehicle.pose import Pose

@@ -144,19 +144,23 @@ class SimulatedInstrument:
 
     # --- the RPCs ------------------------------------------------------------------
 
+    def _about(self, rpc: int) -> list[str] | None:
+        """The replies that only describe the instrument, or None for another RPC."""
+        return {
+            0: [],  # COM_NullProc
+            108: ["7"],  # COM_GetDoublePrecision
+            5004: [f'"{self.params.name}"'],  # CSV_GetInstrumentName
+            5003: [str(self.params.serial)],  # CSV_GetInstrumentNo
+            110: ["1", "0", "0"],  # COM_GetSWVersion
+            5034: ["1", "0", "0"],  # CSV_GetSWVersion
+        }.get(rpc)
+
     def _call(self, rpc: int, p: list[str]) -> tuple[int, list[str]]:
+        about = self._about(rpc)
+        if about is not None:
+            return GeoComCode.OK, about
         a = self.aim
         match rpc:
-            case 0:  # COM_NullProc
-                return GeoComCode.OK, []
-            case 108:  # COM_GetDoublePrecision
-                return GeoComCode.OK, ["7"]
-            case 5004:  # CSV_GetInstrumentName
-                return GeoComCode.OK, [f'"{self.params.name}"']
-            case 5003:  # CSV_GetInstrumentNo
-                return GeoComCode.OK, [str(self.params.serial)]
-            case 110 | 5034:  # COM_GetSWVersion, CSV_GetSWVersion
-                return GeoComCode.OK, ["1", "0", "0"]
             case 9020:  # AUT_SetLockStatus
                 a.lock_enabled = int(p[0]) == 1
                 a.locked = a.locked and a.lock_enabled

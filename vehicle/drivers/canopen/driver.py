@@ -40,7 +40,7 @@ from canopen.emcy import EmcyError
 from canopen.pdo.base import PdoMap, PdoVariable
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
-from vehicle.drivers.canopen import objects as obj
+import vehicle.drivers.canopen.objects as obj
 from vehicle.drivers.canopen.config import (
     CanopenConfig,
     CountingDirection,
