@@ -56,10 +56,12 @@ def say(message: str) -> None:
     err.print(message, markup=False, highlight=False)
 
 
-def fail(message: str, code: int = ExitCode.USAGE) -> TrackpilotError:
-    """The error to raise for ``message``: the command line prints it as ``error:
-    message`` and exits with ``code`` (:func:`exit_on_error`)."""
-    return TrackpilotError(message, exit_code=ExitCode(code))
+def fail(
+    message: str, code: int = ExitCode.USAGE, *, details: tuple[str, ...] = ()
+) -> TrackpilotError:
+    """The error to raise for ``message``: the command line prints ``details``, then
+    ``error: message``, and exits with ``code`` (:func:`exit_on_error`)."""
+    return TrackpilotError(message, exit_code=ExitCode(code), details=details)
 
 
 def exit_on_error(error: TrackpilotError) -> typer.Exit:

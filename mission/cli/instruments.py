@@ -189,8 +189,7 @@ def _serve_until_stopped(gone: Callable[[], bool] | None, why: str) -> None:
     try:
         while not done.wait(0.5):
             if gone is not None and gone():
-                say(f"error: {why}")
-                raise typer.Exit(ExitCode.LINK_LOST)
+                raise fail(why, ExitCode.LINK_LOST)
     except KeyboardInterrupt:
         pass
 

@@ -11,8 +11,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from mission.cli.common import err as _err
-from mission.cli.common import fail
+from mission.cli.common import ExitCode, fail
 from mission.cli.common import out as _out
 from mission.planner.params import PlannerParams
 
@@ -83,14 +82,11 @@ def _load(path: Path) -> tuple[Plan, str]:
         raise fail(f"{exc}") from None
     loaded = parse_plan(source)
     if loaded.plan is None:
-        for f in loaded.findings:
-            _err.print(f.format(str(path)), markup=False, highlight=False)
-        _err.print(
-            f"error: {path} does not load; fix the errors above (trackpilot validate)",
-            markup=False,
-            highlight=False,
+        raise fail(
+            f"{path} does not load; fix the errors above (trackpilot validate)",
+            ExitCode.FAILED,
+            details=tuple(f.format(str(path)) for f in loaded.findings),
         )
-        raise typer.Exit(1)
     return loaded.plan, source
 
 
@@ -173,8 +169,7 @@ def _carry_out(
     try:
         outcome = planning(p, source, params)
     except PlanningError as exc:
-        _err.print(f"{path}: error: {exc}", markup=False, highlight=False)
-        raise typer.Exit(1) from None
+        raise fail(f"{path}: {exc}", ExitCode.FAILED) from None
     write_atomically(output, outcome.text)
     if show_order and not as_json:
         _out.print(f"order: {' -> '.join(outcome.order)}", markup=False, highlight=False)
@@ -222,17 +217,14 @@ def optimise(
 
     if accuracy:
         if fewer_turns:
-            _err.print(
-                "error: --accuracy keeps the moves as they are; run --fewer-turns first, "
-                "then --accuracy on its output",
-                markup=False,
+            raise fail(
+                "--accuracy keeps the moves as they are; run --fewer-turns first, "
+                "then --accuracy on its output"
             )
-            raise typer.Exit(2)
         _accuracy(plan, output, within, runs, as_json)
         return
     if within is not None:
-        _err.print("error: --within goes with --accuracy", markup=False)
-        raise typer.Exit(2)
+        raise fail("--within goes with --accuracy")
 
     _carry_out(
         plan,
@@ -253,8 +245,7 @@ def _accuracy(path: Path, output: Path, within: float | None, runs: int, as_json
     try:
         outcome = insert_checks(p, source, within_m=within, runs=runs)
     except PlanningError as exc:
-        _err.print(f"{path}: error: {exc}", markup=False, highlight=False)
-        raise typer.Exit(1) from None
+        raise fail(f"{path}: {exc}", ExitCode.FAILED) from None
     write_atomically(output, outcome.text)
     seconds = time.perf_counter() - began
     report = outcome.report()
@@ -316,8 +307,7 @@ def route(
     from mission.planner.planner import route_plan
 
     if order not in ("given", "best"):
-        _err.print(f"error: --order must be 'given' or 'best', not {order!r}", markup=False)
-        raise typer.Exit(2)
+        raise fail(f"--order must be 'given' or 'best', not {order!r}")
     _carry_out(
         site,
         output,

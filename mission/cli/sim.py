@@ -12,7 +12,6 @@ if TYPE_CHECKING:
     from vehicle.sim.experiments import ExperimentSummary, UmbmarkResult
 import typer
 
-from mission.cli.common import err as _err
 from mission.cli.common import fail
 
 app = typer.Typer(help="Run the controller core against a simulated vehicle.", no_args_is_help=True)
@@ -144,11 +143,10 @@ def paper(
     _check_positive(runs, "--runs")
     cal = load_calibration(calibration)
     if cal is not None and unit is None:
-        _err.print(
-            "error: a calibration is of one unit: give --unit (the seed the calibrated "
+        raise fail(
+            "a calibration is of one unit: give --unit (the seed the calibrated "
             "unit was drawn from)"
         )
-        raise typer.Exit(2)
     if controller not in ("paper", "improved", "both"):
         raise fail(f"--controller must be paper, improved or both, not {controller!r}")
     which = ["paper", "improved"] if controller == "both" else [controller]

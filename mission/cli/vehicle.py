@@ -392,11 +392,10 @@ def move(
         else:
             raise ValueError
     except ValueError:
-        _err.print(
-            "error: use `move line METRES`, `move turn left|right`, `move legs-down` or "
+        raise fail(
+            "use `move line METRES`, `move turn left|right`, `move legs-down` or "
             "`move legs-up`"
-        )
-        raise typer.Exit(2) from None
+        ) from None
     link = _connect(vehicle, secret_file, control=f"trackpilot vehicle move {kind}")
     try:
         outcome = link.execute(command)

@@ -4,6 +4,7 @@ import json
 import math
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -16,12 +17,14 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from mission.cli import app
+from mission.common.errors import ExitCode
 from mission.execution.executor import Executor
 from mission.execution.vehicles import open_simulated
 from mission.files.records import StopCause
-from mission.files.rundir import RunDir, plan_hash, read_log
+from mission.files.rundir import RunDir, RunDirError, plan_hash, read_log
 from mission.plan import check_plan, compile_plan, load_plan
 from mission.robot.link import SimulatedRobot
+from mission.usecases.run import RunHooks, RunRequest, run_mission
 from vehicle.legs import LegPosition
 from vehicle.status import State
 
@@ -241,12 +244,14 @@ def test_run_json(tmp_path):
     assert (tmp_path / "r" / "report.json").exists()
 
 
+def _run(plan, **options):
+    """``trackpilot run``'s job through its use case (no recording: not what is tested)."""
+    return run_mission(RunRequest(plan=plan, record=False, **options), RunHooks())
+
+
 def test_run_is_reproducible(tmp_path):
-    outs = [
-        runner.invoke(app, ["run", str(SMALL), "--seed", "4", "--out", str(tmp_path / n), "--json"])
-        for n in ("a", "b")
-    ]
-    strip = [dict(json.loads(o.stdout), run_dir=None) for o in outs]
+    reports = [_run(SMALL, seed=4, out_dir=tmp_path / n).to_json() for n in ("a", "b")]
+    strip = [dict(r, run_dir=None) for r in reports]
     assert strip[0] == strip[1]
 
 
@@ -261,21 +266,19 @@ def test_run_refuses_an_invalid_plan(tmp_path):
 def test_resume_refuses_a_changed_plan(tmp_path):
     plan = tmp_path / "plan.yaml"
     plan.write_text(SMALL.read_text(encoding="utf-8"), encoding="utf-8")
-    result = runner.invoke(
-        app, ["run", str(plan), "--out", str(tmp_path / "r"), "--fail-station", "B"]
-    )
-    assert result.exit_code == 1 and "--resume" in result.output
+    first = _run(plan, out_dir=tmp_path / "r", fail_stations=("B",))
+    assert first.cause is StopCause.ROBOT
     plan.write_text(
         plan.read_text(encoding="utf-8").replace("duration: 6", "duration: 7"), encoding="utf-8"
     )
-    result = runner.invoke(app, ["run", str(plan), "--resume", str(tmp_path / "r")])
-    assert result.exit_code == 2 and "has changed" in result.output
+    with pytest.raises(RunDirError, match="has changed") as refused:
+        _run(plan, resume=tmp_path / "r")
+    assert refused.value.exit_code == ExitCode.USAGE
 
 
 def test_resume_refuses_damaged_run_files(tmp_path):
     out = tmp_path / "r"
-    first = runner.invoke(app, ["run", str(SMALL), "--out", str(out), "--fail-station", "B"])
-    assert first.exit_code == 1
+    assert _run(SMALL, out_dir=out, fail_stations=("B",)).cause is StopCause.ROBOT
     files = {n: (out / n).read_text(encoding="utf-8") for n in ("run.json", "checkpoint.json")}
     for name, damage, says in (
         ("run.json", "[1, 2]", "run.json holds a JSON list, not an object"),
@@ -284,32 +287,39 @@ def test_resume_refuses_damaged_run_files(tmp_path):
         ("run.json", "{not json", "cannot be read"),
     ):
         (out / name).write_text(damage, encoding="utf-8")
-        result = runner.invoke(app, ["run", str(SMALL), "--resume", str(out)])
-        assert result.exit_code == 2 and says in result.output, (name, result.output)
-        assert "Traceback" not in result.output
+        with pytest.raises(RunDirError, match=re.escape(says)):
+            _run(SMALL, resume=out)
         (out / name).write_text(files[name], encoding="utf-8")
     # Put back, the run resumes.
-    result = runner.invoke(app, ["run", str(SMALL), "--resume", str(out)])
-    assert result.exit_code == 0, result.output
+    assert _run(SMALL, resume=out).completed
 
 
-def test_resume_via_the_cli_after_a_robot_failure(tmp_path):
+def test_resume_after_a_robot_failure(tmp_path):
+    out = tmp_path / "r"
+    assert _run(SMALL, out_dir=out, fail_stations=("C",)).cause is StopCause.ROBOT
+    assert _run(SMALL, resume=out).completed
+    assert sorted(robot_done(RunDir(out))) == ["A", "B", "C"]
+    with pytest.raises(RunDirError, match="already completed"):
+        _run(SMALL, resume=out)
+
+
+def test_resume_through_the_command_line_says_what_is_wrong(tmp_path):
     out = tmp_path / "r"
     first = runner.invoke(app, ["run", str(SMALL), "--out", str(out), "--fail-station", "C"])
-    assert first.exit_code == 1
+    assert first.exit_code == 1 and "--resume" in first.output
     second = runner.invoke(app, ["run", str(SMALL), "--resume", str(out), "--json"])
     assert second.exit_code == 0, second.output
     assert json.loads(second.stdout)["completed"]
-    assert sorted(robot_done(RunDir(out))) == ["A", "B", "C"]
     third = runner.invoke(app, ["run", str(SMALL), "--resume", str(out)])
-    assert third.exit_code == 2 and "already completed" in third.output
+    assert third.exit_code == 2 and "error: the run in" in third.output
+    assert "already completed" in third.output and "Traceback" not in third.output
 
 
 def test_out_must_be_empty(tmp_path):
     (tmp_path / "r").mkdir()
     (tmp_path / "r" / "x").write_text("x")
-    result = runner.invoke(app, ["run", str(SMALL), "--out", str(tmp_path / "r")])
-    assert result.exit_code == 2 and "not empty" in result.output
+    with pytest.raises(RunDirError, match="not empty"):
+        _run(SMALL, out_dir=tmp_path / "r")
 
 
 def test_run_log_survives_random_kills(tmp_path):
