@@ -393,8 +393,7 @@ def move(
             raise ValueError
     except ValueError:
         raise fail(
-            "use `move line METRES`, `move turn left|right`, `move legs-down` or "
-            "`move legs-up`"
+            "use `move line METRES`, `move turn left|right`, `move legs-down` or `move legs-up`"
         ) from None
     link = _connect(vehicle, secret_file, control=f"trackpilot vehicle move {kind}")
     try:
