@@ -1,5 +1,4 @@
-"""The other machines on site: ``sim total-station``, ``robot serve``, and a run's opening
-of a total station (``--total-station geocom://…``) and a robot (``--robot tcp://…``)."""
+"""The other machines on site: ``sim total-station`` and ``robot serve``."""
 
 from __future__ import annotations
 
@@ -9,98 +8,15 @@ import threading
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import Annotated
 
-if TYPE_CHECKING:
-    from mission.instruments.feed import InstrumentRig
-    from mission.instruments.setup import InstrumentConfig
-    from mission.links.vehicle_link import VehicleLink
-    from mission.robot.client import TcpRobot
 import typer
 
 from mission.cli.common import ExitCode, fail, say
 
-__all__ = ["open_instrument", "open_robot", "robot_app", "sim_total_station"]
+__all__ = ["robot_app", "sim_total_station"]
 
 robot_app = typer.Typer(help="The robot's side of the robot protocol.", no_args_is_help=True)
-
-
-def _config(path: Path) -> InstrumentConfig:
-    """The set-up file, or exit 2 with every problem at its line."""
-    from mission.instruments.setup import load_instrument_config
-    from mission.plan import PlanFileError
-
-    try:
-        loaded = load_instrument_config(path)
-    except PlanFileError as exc:
-        raise fail(str(exc)) from None
-    for finding in loaded.findings:
-        say(finding.format(str(path)))
-    if loaded.setup is None:
-        raise fail(f"{path} is not a usable total-station set-up: fix the errors above")
-    return loaded
-
-
-# --- a run's instruments ---------------------------------------------------------------
-
-
-def open_instrument(
-    address: str, setup_file: Path | None, link: VehicleLink, aim: tuple[float, float]
-) -> InstrumentRig:
-    """The total station at ``address`` set up from ``setup_file`` and locked onto the
-    vehicle's prism near ``aim``; exit 1 (2 for a bad address or file) saying why."""
-    from mission.instruments.feed import InstrumentRig
-    from mission.instruments.total_station import (
-        GeoComTotalStation,
-        TotalStationError,
-        connect_geocom,
-        parse_instrument_address,
-    )
-    from mission.links.tcp import TcpLink
-
-    try:
-        parse_instrument_address(address)
-    except ValueError as exc:
-        raise fail(f"--total-station: {exc}") from None
-    if setup_file is None:
-        raise fail(
-            f"--total-station {address} needs --setup FILE: how the instrument is set up "
-            "(config/total-station-sim.yaml for the simulated one; docs/instruments.md)"
-        )
-    setup = _config(setup_file).setup
-    assert setup is not None
-    try:
-        connection, where = connect_geocom(address, setup.timeout_s)
-        if isinstance(link, TcpLink):
-            link.ensure_telemetry()  # the vehicle's clock, from every step's row
-        # The host's clock counted in the vehicle's seconds: a served simulator's runs
-        # faster than the wall's, and its simulated instrument keeps the vehicle's.
-        clock = link.vehicle_time_now
-        station = GeoComTotalStation(connection, setup, clock)
-        report = station.set_up(*aim)
-    except TotalStationError as exc:
-        raise fail(f"total station: {exc}; nothing moved", ExitCode.FAILED) from None
-    for line in report.lines():
-        say(line)
-    say(f"total station {station.instrument} at {where}: tracking the vehicle's prism")
-    return InstrumentRig(station, report, setup.poll_hz, clock)
-
-
-def open_robot(address: str, secret_file: Path | None) -> TcpRobot:
-    from mission.common.secret import read_secret
-    from mission.links.tcp import parse_address
-    from mission.robot.client import RobotRefused, TcpRobot
-
-    try:
-        host, port = parse_address(address)
-    except ValueError as exc:
-        raise fail(f"--robot: {exc}") from None
-    try:
-        robot = TcpRobot.connect(host, port, secret=read_secret(secret_file))
-    except RobotRefused as exc:
-        raise fail(f"{exc}; nothing moved", ExitCode.FAILED) from None
-    say(f"robot {robot.name} at {host}:{port}: arm {robot.arm}")
-    return robot
 
 
 # --- sim total-station -----------------------------------------------------------------
@@ -137,9 +53,10 @@ def sim_total_station(
 
     from mission.instruments.simulated import VehicleWorld
     from mission.links.tcp import TcpLink, parse_address
+    from mission.usecases.instruments import usable_setup
     from vehicle.sim.geocom import InstrumentServer, SimulatedInstrument
 
-    loaded = _config(config)
+    loaded = usable_setup(config, say)
     params = loaded.simulated
     if params is None:
         raise fail(f"{config} has no 'simulated' section: it sets up a real instrument")

@@ -65,21 +65,15 @@ CanLogOpt = Annotated[
 
 def _vehicle_config(path: Path | None, io: IoKind) -> CanopenConfig:
     """The ``--config`` file, or exit 2 with every problem at its line."""
-    from mission.common.findings import PlanFileError
+    from mission.common.reader import usable_file
     from mission.hosting.vehicle_config import load_vehicle_config
 
     if path is None:
         raise fail(
             f"--io {io.value} needs --config VEHICLE.yaml (config/canopen-sim.yaml to try it)"
         )
-    try:
-        loaded = load_vehicle_config(path)
-    except PlanFileError as exc:
-        raise fail(str(exc)) from None
-    for finding in loaded.findings:
-        say(finding.format(str(path)))
-    if loaded.config is None:
-        raise fail(f"{path} is not a usable vehicle configuration: fix the errors above")
+    loaded = usable_file(path, load_vehicle_config, "vehicle configuration", say)
+    assert loaded.config is not None
     return loaded.config
 
 

@@ -10,9 +10,11 @@ import difflib
 import math
 from collections.abc import Callable, Sequence
 from functools import partial
-from typing import TypeVar
+from pathlib import Path
+from typing import Protocol, TypeVar
 
-from mission.common.findings import Finding, Mark
+from mission.common.errors import UsageError
+from mission.common.findings import Finding, Mark, PlanFileError
 from mission.common.yaml_source import Node, NodeMap, NodeScalar, NodeSeq, parse_yaml
 
 __all__ = [
@@ -26,6 +28,7 @@ __all__ = [
     "parse_located",
     "shown_value",
     "unknown_key",
+    "usable_file",
 ]
 
 MAX_COORDINATE_M = 10_000.0  # a building site, not a continent
@@ -400,3 +403,30 @@ def parse_located(
 
 def _sorted(findings: list[Finding]) -> list[Finding]:
     return sorted(findings, key=lambda f: (f.line, f.column))
+
+
+class LoadedFile(Protocol):
+    """A configuration file as read: every finding, and whether it can be used."""
+
+    findings: list[Finding]
+
+    @property
+    def usable(self) -> bool: ...
+
+
+L = TypeVar("L", bound=LoadedFile)
+
+
+def usable_file(path: Path, load: Callable[[Path], L], what: str, say: Callable[[str], None]) -> L:
+    """``load(path)``, its warnings said; UsageError with every error at its line when it
+    cannot be used (``what`` names the kind of file in the message)."""
+    try:
+        loaded = load(path)
+    except PlanFileError as exc:
+        raise UsageError(str(exc)) from None
+    lines = tuple(finding.format(str(path)) for finding in loaded.findings)
+    if not loaded.usable:
+        raise UsageError(f"{path} is not a usable {what}: fix the errors above", details=lines)
+    for line in lines:
+        say(line)
+    return loaded

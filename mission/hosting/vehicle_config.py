@@ -47,6 +47,10 @@ class ConfigResult:
     config: CanopenConfig | None
     findings: list[Finding] = field(default_factory=list)
 
+    @property
+    def usable(self) -> bool:
+        return self.config is not None
+
 
 class _Config(Reader):
     """The located reader, with the CANopen configuration's kinds of value."""

@@ -34,6 +34,10 @@ class InstrumentConfig:
     simulated: InstrumentParams | None = None
     findings: list[Finding] = field(default_factory=list)
 
+    @property
+    def usable(self) -> bool:
+        return self.setup is not None
+
 
 def _degrees(r: Reader, node: Node, what: str) -> float:
     return math.radians(r.number(node, what, low=-360.0, high=360.0, unit="°"))

@@ -7,6 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from mission.common.errors import Refused, UsageError
+from mission.common.reader import usable_file
 from mission.common.secret import read_secret
 from mission.instruments.feed import InstrumentRig
 from mission.instruments.setup import InstrumentConfig, load_instrument_config
@@ -18,7 +19,6 @@ from mission.instruments.total_station import (
 )
 from mission.links.tcp import TcpLink, parse_address
 from mission.links.vehicle_link import VehicleLink
-from mission.plan import PlanFileError
 from mission.robot.client import RobotRefused, TcpRobot
 
 __all__ = ["Say", "open_instrument", "open_robot", "usable_setup"]
@@ -28,18 +28,7 @@ Say = Callable[[str], None]
 
 def usable_setup(path: Path, say: Say) -> InstrumentConfig:
     """The set-up file, its warnings said; UsageError with every error at its line."""
-    try:
-        loaded = load_instrument_config(path)
-    except PlanFileError as exc:
-        raise UsageError(str(exc)) from None
-    lines = tuple(finding.format(str(path)) for finding in loaded.findings)
-    if loaded.setup is None:
-        raise UsageError(
-            f"{path} is not a usable total-station set-up: fix the errors above", details=lines
-        )
-    for line in lines:
-        say(line)
-    return loaded
+    return usable_file(path, load_instrument_config, "total-station set-up", say)
 
 
 def open_instrument(
