@@ -114,6 +114,11 @@ class Controller:
         return self._estimator.pose
 
     @property
+    def measurement_counts(self) -> tuple[int, int]:
+        """The external measurements offered to the filter so far, and those refused."""
+        return self._fusion.offered, self._fusion.refused
+
+    @property
     def pose_known(self) -> bool:
         """Whether the estimate is known: set by the operator, or fixed by measurements
         (at power-up the controller does not know where it stands)."""
@@ -260,6 +265,7 @@ class Controller:
             covariance=self._fusion.covariance,
             pose_known=self._fusion.pose_known,
             odometry=odometry,
+            fixes_used=self._fusion.offered - self._fusion.refused,
         )
         return StepResult(outputs, status, tuple(events))
 

@@ -34,6 +34,10 @@ class FixFusion:
         self._measurements: list[tuple[Measurement, float]] = []  # with the time taken
         self._fixes: list[Fix] = []
         self.pose_known = known
+        # Every measurement offered to the filter, and those its gate refused (for the
+        # consistency benchmark: in simulation each refusal is of a correct one).
+        self.offered = 0
+        self.refused = 0
 
     @property
     def position_sigma_m(self) -> float:
@@ -89,6 +93,8 @@ class FixFusion:
                 used += 1
             else:
                 events.append(Event(EventKind.FIX_REJECTED, result.detail))
+        self.offered += len(measured)
+        self.refused += len(measured) - used
         fused = filt.pose
         if used and not self.pose_known:
             # Measurements may tell a vehicle where it stands: once they pin down both

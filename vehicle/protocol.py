@@ -211,6 +211,7 @@ class VehicleStatus:
     covariance: PoseCovariance | None = None  # the estimate's uncertainty
     pose_known: bool = True  # False until the pose was set or measured (power-up)
     contact: str | None = None  # simulator only: what the true footprint touched
+    fixes_used: int = 0  # external measurements the filter has used so far
 
     @property
     def pose(self) -> Pose:
@@ -236,6 +237,7 @@ class VehicleStatus:
             covariance=status.covariance,
             pose_known=status.pose_known,
             contact=contact,
+            fixes_used=status.fixes_used,
         )
 
     def to_json(self) -> dict[str, object]:
@@ -280,6 +282,7 @@ def encode_status(status: VehicleStatus, command: Command | None = None) -> dict
         "time_s": status.time_s,
         "pose_known": status.pose_known,
         "covariance": None if status.covariance is None else list(status.covariance),
+        "fixes_used": status.fixes_used,
     }
     if status.truth is not None:
         t = status.truth
@@ -305,6 +308,9 @@ def decode_status(message: dict[str, Any]) -> VehicleStatus:
     contact = message.get("contact")
     if contact is not None and not isinstance(contact, str):
         raise ProtocolError("'contact' must be the name of what the vehicle touched")
+    fixes_used = message.get("fixes_used", 0)  # older servers do not send it
+    if isinstance(fixes_used, bool) or not isinstance(fixes_used, int) or fixes_used < 0:
+        raise ProtocolError("'fixes_used' must be a count of measurements (0 or more)")
     return VehicleStatus(
         covariance=_covariance(message.get("covariance")),
         pose_known=message.get("pose_known") is not False,
@@ -319,6 +325,7 @@ def decode_status(message: dict[str, Any]) -> VehicleStatus:
         time_s=t,
         truth=None if truth is None else _pose(truth, "truth"),
         contact=contact,
+        fixes_used=fixes_used,
     )
 
 

@@ -130,6 +130,9 @@ class Status:
     odometry: OdometryStep | None = None
     covariance: PoseCovariance | None = None  # of the estimate, in every controller
     pose_known: bool = True  # False until the operator or measurements set the pose
+    # External measurements the filter has used so far: it grows with every accepted
+    # fix (a check's sightings, a total station's), so that anyone can tell one came.
+    fixes_used: int = 0
 
 
 @dataclass(frozen=True, slots=True)

@@ -6,7 +6,8 @@ from where the estimate stands to the line's end stays from the nearest wall,
 obstacle or boundary (for a turn, the plan checker's clearance of the item), and
 the move may go on only while the 95 % radius, carried a few metres ahead at the
 rate it has grown so far (and with a unit's systematic curvature since the last
-fix, which grows with the square of the distance), fits in it. When it no longer does the executor
+fix, which grows with the square of the distance: every accepted fix, a check's or a
+total station's, counts it from there), fits in it. When it no longer does the executor
 stops the vehicle and asks for a check (the robot sights the landmarks that fix
 the position best from where the vehicle stands), or, when no check can be made,
 ends the run so that the operator re-localises the vehicle: it does not drive on
@@ -73,7 +74,10 @@ class IntegrityWatch:
     reason: str | None = None  # why integrity is lost (set once)
 
     def __post_init__(self) -> None:
-        self._origin: tuple[float, float] | None = None  # x, y where it was first seen
+        # x, y where the estimate last had a fix (or the move began), and how many
+        # measurements the filter had used then.
+        self._origin: tuple[float, float] | None = None
+        self._fixes_used = -1
         self._start: tuple[float, float, float] | None = None  # x, y, radius
 
     def room_m(self, status: LinkStatus) -> float:
@@ -93,8 +97,12 @@ class IntegrityWatch:
         # The footprint's corners: the position's 95 % radius, and the heading's 95 %
         # swung out over the half-diagonal.
         radius = cov.radius95_m + self.half_diagonal_m * HEADING_95 * math.sqrt(cov.heading_rad2)
-        if self._origin is None:
+        if self._origin is None or status.fixes_used != self._fixes_used:
+            # Every accepted fix (a check, a total station's) anchors the estimate: a
+            # unit's systematic curvature, and the radius's growth, count from there.
             self._origin = (status.x_m, status.y_m)
+            self._fixes_used = status.fixes_used
+            self._start = None
         if self._start is None:
             # The baseline once the move is under way: a reversal's slack steps the
             # radius up in its first centimetres, which is not a rate of growth.
@@ -135,6 +143,7 @@ class IntegrityWatch:
         self.reason = None
         self._origin = None
         self._start = None
+        self._fixes_used = -1
 
 
 def _mm(value_m: float, *, up: bool = False) -> str:

@@ -18,6 +18,7 @@ from vehicle import Controller, EStop, Reset, Stop
 from vehicle.commands import Command
 from vehicle.errors import ExitCode, TrackpilotError
 from vehicle.legs import LegPosition
+from vehicle.pose import Pose
 from vehicle.protocol import Capabilities, VehicleStatus
 from vehicle.runtime import Runtime, SimClock
 from vehicle.sim.model import PhysicalVehicle
@@ -274,6 +275,7 @@ class InProcessLink:
 
     def __post_init__(self) -> None:
         self._wall0: float | None = None
+        self.step_truth: Pose = self.vehicle.truth  # the truth the last step's readings saw
         self.runtime = Runtime(
             self.controller,
             self.vehicle,
@@ -307,6 +309,9 @@ class InProcessLink:
         return self.runtime.time_s
 
     def _tick(self) -> Status:
+        # The truth as the step's readings saw it: the tick's physics then advances the
+        # vehicle by a period, and the estimate is compared with this, like with like.
+        self.step_truth = self.vehicle.truth
         self.runtime.tick()
         if self.realtime:
             import time
@@ -330,7 +335,7 @@ class InProcessLink:
 
     def _sample(self, status: Status) -> StepSample:
         # The hot path of a recorded run: one named tuple per step.
-        truth = self.vehicle.truth
+        truth = self.step_truth
         out = self.runtime.outputs
         pose = status.pose
         return StepSample(

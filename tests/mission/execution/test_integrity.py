@@ -38,11 +38,13 @@ route:
 """
 
 
-def status(x, y, radius95_m):
+def status(x, y, radius95_m, fixes_used=0):
     # A round covariance whose 95 % radius is the given one (χ²₂ = 5.991).
     var = radius95_m**2 / 5.991
     cov = PoseCovariance(var, 0.0, var, 1e-6)
-    return VehicleStatus(State.MOVING, x, y, 0.0, LegPosition.UP, covariance=cov)
+    return VehicleStatus(
+        State.MOVING, x, y, 0.0, LegPosition.UP, covariance=cov, fixes_used=fixes_used
+    )
 
 
 def corridor_room(start, end):
@@ -81,6 +83,57 @@ def test_a_units_curvature_grows_with_the_square_of_the_distance():
     watch.radius_at_end_m(status(2.0, 1.0, 0.010))
     watch.radius_at_end_m(status(3.0, 1.0, 0.010))  # the baseline
     assert watch.radius_at_end_m(status(9.0, 1.0, 0.010)) == pytest.approx(0.010 + 0.375)
+
+
+def test_every_accepted_fix_counts_the_curvature_afresh():
+    # A total station tracking the vehicle: a fix at each look, and nothing grows. Once
+    # the fixes stop (at 9 m) the curvature counts from the last one: 1 m behind at 10 m,
+    # plus the 3 m ahead: 3 · 0.0025 · 4² / 2 = 60 mm, not the 375 mm of 7 m + 3 m.
+    watch = IntegrityWatch(5.0, Pose(40.0, 1.0, 0.0), corridor_room, IntegrityParams())
+    for k, x in enumerate((2.0, 3.0, 5.0, 7.0, 9.0)):
+        radius = watch.radius_at_end_m(status(x, 1.0, 0.010, fixes_used=k + 1))
+        assert radius == pytest.approx(0.010)
+    watch.radius_at_end_m(status(9.5, 1.0, 0.010, fixes_used=5))  # the baseline
+    assert watch.radius_at_end_m(status(10.0, 1.0, 0.010, fixes_used=5)) == pytest.approx(
+        0.010 + 3 * 0.0025 * 4.0**2 / 2
+    )
+    # And without fixes the same path is watched from where it began.
+    bare = IntegrityWatch(5.0, Pose(40.0, 1.0, 0.0), corridor_room, IntegrityParams())
+    for x in (2.0, 3.0, 5.0, 7.0, 9.0):
+        bare_radius = bare.radius_at_end_m(status(x, 1.0, 0.010))
+    assert bare_radius == pytest.approx(0.010 + 0.375)
+
+
+LONG = """\
+plan: 1
+name: Long corridor
+site:
+  boundary: [[0, 0], [34, 0], [34, 2.1], [0, 2.1]]
+tolerance: 0.05
+start: {x: 2, y: 1.05, heading: 0}
+route:
+  - line: 0.05
+  - line: 29.95
+  - station: {id: A, work: drill, duration: 5}
+"""
+
+
+def test_a_long_corridor_tracked_by_a_total_station_does_not_stop_for_integrity(tmp_path):
+    # 30 m in a corridor 2.1 m wide (0.4 m each side) with no landmark: dead reckoning
+    # alone cannot keep integrity there, the total station does (issue 31).
+    from mission.usecases.run import RunHooks, RunRequest, run_mission
+
+    plan = tmp_path / "long.yaml"
+    plan.write_text(LONG, encoding="utf-8")
+    request = RunRequest(plan=plan, total_station="sim", record=False, out_dir=tmp_path / "r")
+    report = run_mission(request, RunHooks())
+    assert report.completed, report.reason
+    (station,) = report.stations
+    assert station.error_m is not None and station.error_m < 0.005
+    without = run_mission(
+        RunRequest(plan=plan, record=False, out_dir=tmp_path / "dr"), RunHooks()
+    )
+    assert without.cause is not None and without.cause.value == "integrity"
 
 
 def test_an_unknown_pose_has_no_integrity():
