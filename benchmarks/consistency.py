@@ -33,17 +33,15 @@ import argparse
 import concurrent.futures as cf
 import json
 import math
-import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 import shapely
 
-from mission.execution.session import MissionRun, carry_out
-from mission.execution.vehicles import open_simulated
-from mission.files.records import RunMeta, StopCause
-from mission.files.rundir import start_run
+from mission.analysis.predict_missions import UnitJob, run_unit
+from mission.files.records import StopCause
+from mission.links.vehicle_link import InProcessLink
 from mission.plan import check_plan, compile_plan, load_plan
 from mission.plan.check import site_geometry
 from mission.plan.geometry import footprints
@@ -109,27 +107,14 @@ def mission(plan_path: Path, seed: int, mode: str, unit: str) -> Samples:
     plan = load_plan(plan_path).plan
     assert plan is not None
     checked = check_plan(plan)
-    steps = compile_plan(plan, checked.items)
-    total_station = mode == "total-station"
-    meta = RunMeta(
-        plan_file="",
-        plan_hash="",
-        seed=seed,
-        vehicle="sim",
-        controller="improved",
-        total_station=total_station,
-    )
+    job = UnitJob(plan, checked, compile_plan(plan, checked.items), "improved", False, None)
+    if mode == "total-station":
+        job = replace(job, total_station=True)
     out = Samples()
-    with tempfile.TemporaryDirectory(prefix="trackpilot-consistency-") as tmp:
-        run_dir = start_run(Path(tmp) / "run", plan.name, meta)
-        link = open_simulated(
-            plan,
-            seed,
-            None,
-            controller="improved",
-            total_station=total_station,
-            adjust_unit=pessimistic if unit == "pessimistic" else None,
-        )
+    watched: list[InProcessLink] = []
+
+    def watch(link: InProcessLink) -> None:
+        watched.append(link)
         count = [0]
         at_station = [False]
 
@@ -147,21 +132,14 @@ def mission(plan_path: Path, seed: int, mode: str, unit: str) -> Samples:
                     out.moving.append(sample)
 
         link.observers.append(observe)
-        run = MissionRun(
-            plan=plan,
-            checked=checked,
-            steps=steps,
-            run_dir=run_dir,
-            meta=meta,
-            checkpoint=None,
-            link=link,
-            record=False,
-        )
-        report = carry_out(run, should_stop=lambda: False)
-        out.offered, out.refused = link.controller.measurement_counts
-        out.cause = None if report.cause is None else report.cause.value
-        if report.cause is StopCause.INTEGRITY:
-            out.clearance_m = _true_clearance(plan, link.vehicle.truth)
+
+    report, link = run_unit(
+        job, seed, adjust_unit=pessimistic if unit == "pessimistic" else None, on_link=watch
+    )
+    out.offered, out.refused = link.controller.measurement_counts
+    out.cause = None if report.cause is None else report.cause.value
+    if report.cause is StopCause.INTEGRITY:
+        out.clearance_m = _true_clearance(plan, link.vehicle.truth)
     return out
 
 
@@ -194,7 +172,7 @@ def summary(runs: list[Samples]) -> dict[str, object]:
         return {
             "samples": n,
             "nees": round(float(nees.mean()), 2),
-            "nees_band": [round(lo, 2), round(hi, 2)],
+            "nees_band": [round(max(0.0, lo), 2), round(hi, 2)],
             # Consistent: 95 % of the samples within chi-square(2)'s 95 % point.
             "within_chi2_95": round(float(np.mean(nees <= CHI2_2_95)), 3),
             "inside95_along": round(float(np.mean(np.abs(a[:, 0]) <= Z95 * np.sqrt(a[:, 2]))), 3),

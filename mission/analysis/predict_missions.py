@@ -39,8 +39,9 @@ from mission.analysis.predict import (
 from mission.common.findings import Mark
 from mission.execution.session import MissionRun, carry_out
 from mission.execution.vehicles import open_simulated
-from mission.files.records import RunMeta, StopCause
+from mission.files.records import MissionReport, RunMeta, StopCause
 from mission.files.rundir import start_run
+from mission.links.vehicle_link import InProcessLink
 from mission.plan.check import CheckResult
 from mission.plan.compile import Step, WorkStep, compile_plan
 from mission.plan.model import Plan
@@ -76,7 +77,7 @@ class UnitOutcome:
 
 
 @dataclass(frozen=True)
-class _Job:
+class UnitJob:
     plan: Plan
     checked: CheckResult
     steps: list[Step]  # compiled once, for every unit
@@ -85,10 +86,16 @@ class _Job:
     unit: CalibratedUnit | None
 
 
-def unit_mission(job: _Job, seed: int) -> UnitOutcome:
+def run_unit(
+    job: UnitJob,
+    seed: int,
+    *,
+    adjust_unit: Callable[[VehicleProfile], VehicleProfile] | None = None,
+    on_link: Callable[[InProcessLink], None] | None = None,
+) -> tuple[MissionReport, InProcessLink]:
     """The mission of ``trackpilot run --seed SEED`` in this process, its files in a
-    temporary directory (nothing recorded), reduced to what a prediction uses."""
-    steps = job.steps
+    temporary directory (nothing recorded); ``adjust_unit`` changes the seed's unit
+    (else the calibrated one's, if any), ``on_link`` sees the link before it moves."""
     meta = RunMeta(
         plan_file="",
         plan_hash="",
@@ -107,19 +114,27 @@ def unit_mission(job: _Job, seed: int) -> UnitOutcome:
             controller=job.controller,
             total_station=job.total_station,
             calibration=calibration,
-            adjust_unit=_calibrated(job.unit, seed),
+            adjust_unit=adjust_unit or _calibrated(job.unit, seed),
         )
+        if on_link is not None:
+            on_link(link)
         run = MissionRun(
             plan=job.plan,
             checked=job.checked,
-            steps=steps,
+            steps=job.steps,
             run_dir=run_dir,
             meta=meta,
             checkpoint=None,
             link=link,
             record=False,
         )
-        report = carry_out(run, should_stop=lambda: False)
+        return carry_out(run, should_stop=lambda: False), link
+
+
+def unit_mission(job: UnitJob, seed: int) -> UnitOutcome:
+    """The mission of ``trackpilot run --seed SEED``, reduced to what a prediction uses."""
+    steps = job.steps
+    report, link = run_unit(job, seed)
     stations = []
     for s in report.stations:
         if s.measured is None or s.estimated is None or s.placement_error_m is None:
@@ -168,10 +183,10 @@ def _calibrated(
     return adjust
 
 
-_WORKER_JOB: list[_Job] = []
+_WORKER_JOB: list[UnitJob] = []
 
 
-def _start_worker(job: _Job) -> None:
+def _start_worker(job: UnitJob) -> None:
     # The parent handles Ctrl-C; a worker finishes its mission and is not given another.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _WORKER_JOB[:] = [job]
@@ -195,7 +210,7 @@ def predict_missions(
 ) -> Prediction:
     """Each station's error and placement over the missions of seeds ``seed`` ..
     ``seed + runs - 1``, run in ``jobs`` processes (1: in this one)."""
-    job = _Job(plan, checked, compile_plan(plan, checked.items), controller, total_station, unit)
+    job = UnitJob(plan, checked, compile_plan(plan, checked.items), controller, total_station, unit)
     seeds = range(seed, seed + runs)
     began = time.perf_counter()
     outcomes: list[UnitOutcome] = []

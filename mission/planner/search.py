@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -94,16 +95,20 @@ def _shift(mask: np.ndarray, di: int, dj: int) -> np.ndarray:
     return out
 
 
-def _ends_blocked(
-    masks: Masks,
-    start: tuple[int, int],
-    start_xy: tuple[float, float],
-    h0: int,
-    goal: tuple[int, int],
-    goal_xy: tuple[float, float],
-    goal_headings: tuple[int, ...],
-) -> SearchFailure | None:
+class _Ends(NamedTuple):
+    """A leg's two ends: grid cells, site coordinates and headings (quarter turns)."""
+
+    start: tuple[int, int]
+    start_xy: tuple[float, float]
+    h0: int
+    goal: tuple[int, int]
+    goal_xy: tuple[float, float]
+    goal_headings: tuple[int, ...]
+
+
+def _ends_blocked(masks: Masks, ends: _Ends) -> SearchFailure | None:
     """Why no leg can begin at the start or end at the goal, or None."""
+    start, start_xy, h0, goal, goal_xy, goal_headings = ends
     if not masks.line_free[h0 % 2][start]:
         return SearchFailure(
             f"the vehicle cannot leave ({start_xy[0]:.2f}, {start_xy[1]:.2f}): its footprint "
@@ -117,16 +122,9 @@ def _ends_blocked(
     return None
 
 
-def _straight_leg(
-    masks: Masks,
-    start: tuple[int, int],
-    start_xy: tuple[float, float],
-    h0: int,
-    goal: tuple[int, int],
-    goal_xy: tuple[float, float],
-    goal_headings: tuple[int, ...],
-) -> Leg | None:
+def _straight_leg(masks: Masks, ends: _Ends) -> Leg | None:
     """One line, if the station is exactly ahead or behind and the line is free."""
+    start, start_xy, h0, goal, goal_xy, goal_headings = ends
     u = (math.cos(h0 * math.pi / 2), math.sin(h0 * math.pi / 2))
     dx, dy = goal_xy[0] - start_xy[0], goal_xy[1] - start_xy[1]
     along = dx * u[0] + dy * u[1]
@@ -156,10 +154,11 @@ def search_leg(
     if start is None or goal is None:
         return SearchFailure("it is outside the site")
     h0 = start_heading
-    refused = _ends_blocked(masks, start, start_xy, h0, goal, goal_xy, goal_headings)
+    ends = _Ends(start, start_xy, h0, goal, goal_xy, goal_headings)
+    refused = _ends_blocked(masks, ends)
     if refused is not None:
         return refused
-    straight = _straight_leg(masks, start, start_xy, h0, goal, goal_xy, goal_headings)
+    straight = _straight_leg(masks, ends)
     if straight is not None:
         return [straight]
 

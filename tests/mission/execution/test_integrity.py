@@ -130,9 +130,7 @@ def test_a_long_corridor_tracked_by_a_total_station_does_not_stop_for_integrity(
     assert report.completed, report.reason
     (station,) = report.stations
     assert station.error_m is not None and station.error_m < 0.005
-    without = run_mission(
-        RunRequest(plan=plan, record=False, out_dir=tmp_path / "dr"), RunHooks()
-    )
+    without = run_mission(RunRequest(plan=plan, record=False, out_dir=tmp_path / "dr"), RunHooks())
     assert without.cause is not None and without.cause.value == "integrity"
 
 
