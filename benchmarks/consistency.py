@@ -136,7 +136,10 @@ def mission(plan_path: Path, seed: int, mode: str, unit: str) -> Samples:
     report, link = run_unit(
         job, seed, adjust_unit=pessimistic if unit == "pessimistic" else None, on_link=watch
     )
-    out.offered, out.refused = link.controller.measurement_counts
+    final = link.runtime.status
+    assert final is not None
+    out.offered = final.fixes_used + final.fixes_refused
+    out.refused = final.fixes_refused
     out.cause = None if report.cause is None else report.cause.value
     if report.cause is StopCause.INTEGRITY:
         out.clearance_m = _true_clearance(plan, link.vehicle.truth)

@@ -27,7 +27,7 @@ TOO_LONG_ALLOWED = {
     "mission/links/tcp.py::TcpLink": 301,
     "mission/plan/geometry.py::trace_route": 74,
     "mission/planner/planner.py::_operator_legs": 61,
-    "vehicle/controller.py::Controller": 397,
+    "vehicle/controller.py::Controller": 392,
     "vehicle/drivers/canopen/driver.py::CanopenVehicleIO": 358,
     "vehicle/server.py::VehicleServer": 377,
     "vehicle/sim/batch.py::_Units": 357,

@@ -114,11 +114,6 @@ class Controller:
         return self._estimator.pose
 
     @property
-    def measurement_counts(self) -> tuple[int, int]:
-        """The external measurements offered to the filter so far, and those refused."""
-        return self._fusion.offered, self._fusion.refused
-
-    @property
     def pose_known(self) -> bool:
         """Whether the estimate is known: set by the operator, or fixed by measurements
         (at power-up the controller does not know where it stands)."""
@@ -239,7 +234,13 @@ class Controller:
         after = self._estimator.pose_unwrapped
         read = readings.fixes if self._fuses else ()
         fused = self._fusion.step(
-            before, after, dt_s, read, events, curve=curve, extra_var=self._slack_variance()
+            before,
+            after,
+            dt_s,
+            read,
+            events,
+            curve=curve,
+            extra_var=slack_variance(self.params, self._absorbed_m),
         )
         if fused is not None:
             self._estimator.set_pose(fused)
@@ -266,6 +267,7 @@ class Controller:
             pose_known=self._fusion.pose_known,
             odometry=odometry,
             fixes_used=self._fusion.offered - self._fusion.refused,
+            fixes_refused=self._fusion.refused,
         )
         return StepResult(outputs, status, tuple(events))
 
@@ -316,19 +318,6 @@ class Controller:
         for fault in self._checks.gyro_noise(gyro.raw_radps):
             self._latch_fault(fault, events)
         return gyro
-
-    def _slack_variance(self) -> tuple[float, float]:
-        """What the step's slack adds to the estimate's variance (along, heading): the
-        travel each gap absorbed, uncertain by the slack's spread (FusionParams)."""
-        p = self.params
-        slack = p.improved.slack_m
-        left, right = self._absorbed_m
-        if slack <= 0.0 or not (left or right):
-            return (0.0, 0.0)
-        sigma = (p.improved.fusion or FusionParams()).slack_sigma_m
-        # Over a whole gap the absorbed travel's error is sigma: sigma²/slack a metre.
-        var = sigma * sigma / slack * (abs(left) + abs(right))
-        return (var / 4.0, var / p.geometry.track_distance_m**2)
 
     def _dead_reckon(
         self,
@@ -473,3 +462,16 @@ _RIGHT_ENCODER_FAULTS = {
     EncoderFault.NOISY: Fault.ENCODER_RIGHT_NOISY,
     EncoderFault.MISSING: Fault.ENCODER_RIGHT_MISSING,
 }
+
+
+def slack_variance(p: ControllerParams, absorbed_m: tuple[float, float]) -> tuple[float, float]:
+    """What a step's slack adds to the estimate's variance (along, heading): the travel
+    each gap absorbed (left, right), uncertain by the slack's spread (FusionParams)."""
+    slack = p.improved.slack_m
+    left, right = absorbed_m
+    if slack <= 0.0 or not (left or right):
+        return (0.0, 0.0)
+    sigma = (p.improved.fusion or FusionParams()).slack_sigma_m
+    # Over a whole gap the absorbed travel's error is sigma: sigma²/slack a metre.
+    var = sigma * sigma / slack * (abs(left) + abs(right))
+    return (var / 4.0, var / p.geometry.track_distance_m**2)

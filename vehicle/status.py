@@ -133,6 +133,7 @@ class Status:
     # External measurements the filter has used so far: it grows with every accepted
     # fix (a check's sightings, a total station's), so that anyone can tell one came.
     fixes_used: int = 0
+    fixes_refused: int = 0  # and those its gate refused
 
 
 @dataclass(frozen=True, slots=True)
