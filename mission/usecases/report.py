@@ -41,9 +41,14 @@ def report_run(
         except (ReportError, OSError) as exc:
             raise Refused(f"cannot write {dxf_file}: {exc}") from None
         ref = built.plan.drawing
-        units = "metres" if ref is None else f"the drawing's units ({ref.units})"
-        where = f" over {over}" if over else f" (a new drawing: {why_not})"
-        done.written.append(f"wrote {dxf_file}{where}, layer TRACKPILOT-AS-BUILT, in {units}")
+        layer = "layer TRACKPILOT-AS-BUILT"
+        if ref is None:
+            said = f": {layer}, in metres (the plan was not imported from a drawing)"
+        elif over is not None:
+            said = f" over {over}, {layer}, in the drawing's units ({ref.units})"
+        else:
+            said = f": {layer}, in the drawing's units ({ref.units}) as a new drawing: {why_not}"
+        done.written.append(f"wrote {dxf_file}{said}")
     if html_file is not None:
         write_atomically(html_file, built.html_text())
         done.written.append(f"wrote {html_file}")

@@ -106,7 +106,7 @@ def test_without_the_drawing_beside_it_the_as_built_is_a_new_drawing_in_its_unit
     built = tmp_path / "as-built.dxf"
     result = runner.invoke(app, ["report", str(run), "--dxf", str(built)])
     assert result.exit_code == 0, result.output
-    assert "a new drawing: floor.dxf has changed" in result.output
+    assert "as a new drawing: floor.dxf has changed" in result.output
     doc = ezdxf.readfile(built)
     assert doc.header["$INSUNITS"] == 5 and "SITE" not in {la.dxf.name for la in doc.layers}
     (p1,) = (p for p in doc.modelspace().query("INSERT") if p.get_attrib_text("ID") == "P1")
