@@ -44,8 +44,8 @@ app = typer.Typer(
     # Plain help: rich's help renderer (markdown, tables) costs more than the rest of
     # `--help` together, and the help reads the same.
     rich_markup_mode=None,
-    # Wide enough that each command's one-line description is shown whole.
-    context_settings={"max_content_width": 120, "terminal_width": 120},
+    # On a wide terminal each command's one-line description is shown whole.
+    context_settings={"max_content_width": 120},
 )
 app.command("run")(run_command.run)
 app.command("replay")(replay_command.replay)

@@ -275,7 +275,8 @@ class InProcessLink:
 
     def __post_init__(self) -> None:
         self._wall0: float | None = None
-        self.step_truth: Pose = self.vehicle.truth  # the truth the last step's readings saw
+        # The truth the last step's readings saw (kept while anyone observes the steps).
+        self.step_truth: Pose = self.vehicle.truth
         self.runtime = Runtime(
             self.controller,
             self.vehicle,
@@ -309,9 +310,10 @@ class InProcessLink:
         return self.runtime.time_s
 
     def _tick(self) -> Status:
-        # The truth as the step's readings saw it: the tick's physics then advances the
-        # vehicle by a period, and the estimate is compared with this, like with like.
-        self.step_truth = self.vehicle.truth
+        if self.observers or self.sample_observers:
+            # The truth as the step's readings saw it: the tick's physics then advances
+            # the vehicle by a period, and observers compare the estimate with this.
+            self.step_truth = self.vehicle.truth
         self.runtime.tick()
         if self.realtime:
             import time

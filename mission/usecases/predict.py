@@ -18,7 +18,7 @@ from mission.plan.compile import compile_plan
 from mission.usecases.plans import checked_plan
 from vehicle.protocol import Capabilities
 
-__all__ = ["BATCH_RUNS", "MISSION_RUNS", "PredictRequest", "predict_missions", "predict_request"]
+__all__ = ["BATCH_RUNS", "MISSION_RUNS", "PredictRequest", "predict_request", "run_prediction"]
 
 BATCH_RUNS = 1000  # the batch's default: thousands of units cost seconds
 MISSION_RUNS = 100  # whole missions cost seconds each
@@ -54,7 +54,7 @@ def predict_request(
     refuse_unfusable(p, checked, request.controller, "predict it with --controller improved")
     unit = load_calibrated_unit(request.calibration)
     default = BATCH_RUNS if request.controller == "paper" else MISSION_RUNS
-    return p, predict_missions(
+    return p, run_prediction(
         p,
         checked,
         controller=request.controller,
@@ -82,7 +82,7 @@ def refuse_unfusable(
         )
 
 
-def predict_missions(
+def run_prediction(
     p: Plan,
     checked: CheckResult,
     *,

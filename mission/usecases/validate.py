@@ -9,7 +9,7 @@ from mission.common.errors import UsageError
 from mission.common.findings import Finding
 from mission.plan import CheckResult, LoadResult, Plan
 from mission.usecases.plans import load_and_check
-from mission.usecases.predict import predict_missions, refuse_unfusable
+from mission.usecases.predict import refuse_unfusable, run_prediction
 from vehicle.params import CONTROLLERS
 
 __all__ = ["validate_plan"]
@@ -35,7 +35,7 @@ def _use_prediction(p: Plan, checked: CheckResult, runs: int, controller: str) -
     """The stations' accuracy warnings from the Monte Carlo prediction (the check was
     made without the desk estimate's)."""
     refuse_unfusable(p, checked, controller, "use --controller improved", prefix="--predict: ")
-    prediction = predict_missions(p, checked, controller=controller, runs=runs)
+    prediction = run_prediction(p, checked, controller=controller, runs=runs)
     how = (
         "the paper's controller, driving on"
         if controller == "paper"
